@@ -1,0 +1,16 @@
+"""Frozen language-model backbones."""
+from __future__ import annotations
+
+from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+from elsllm_rl.modules.lm.incremental import IncrementalTransformer, TransformerWeights
+from elsllm_rl.modules.lm.loading import SUPPORTED_MODEL_TYPES, load_hf_model, minilm_path, resolve_lm
+
+__all__ = [
+    "FrozenLanguageModel",
+    "IncrementalTransformer",
+    "SUPPORTED_MODEL_TYPES",
+    "TransformerWeights",
+    "load_hf_model",
+    "minilm_path",
+    "resolve_lm",
+]

@@ -1,0 +1,134 @@
+"""The frozen LM as a TensorDictModule with per-env incremental state."""
+from __future__ import annotations
+
+import os
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from elsllm_rl.modules.lm.incremental import IncrementalTransformer, TransformerWeights
+from elsllm_rl.modules.lm.loading import load_hf_model
+
+__all__ = ["FrozenLanguageModel"]
+
+
+class FrozenLanguageModel(TensorDictModuleBase):
+    """A frozen pre-trained LM run incrementally: one token per env per call.
+
+    Reads the aligned embeddings ``lm_input`` (``(N, d_emb)``) and writes the belief
+    ``(N, d_emb)``. Optional entries: ``env_index`` (which envs the ``N`` rows are; default
+    all envs, in order) and ``is_init`` (empty those envs' caches before adding the token,
+    i.e. an episode starts). The per-env state is allocated on first use for the batch
+    seen, and can be re-allocated with :meth:`allocate`.
+
+    Backends, all through Hugging Face ``transformers`` and the same kernel
+    (:class:`~elsllm_rl.modules.lm.incremental.IncrementalTransformer`):
+    ``lm="minilm"`` (the embedded pre-trained MiniLM-L6, run causally), ``"tiny"`` /
+    ``"tiny-gpt2"`` (random test configs) or a model directory on disk (BERT, RoBERTa or
+    GPT-2 architectures).
+
+    The model never trains: its parameters have ``requires_grad=False``, it stays in eval
+    mode whatever :meth:`train` is called with, and the kernel runs under ``no_grad``.
+
+    Args:
+        lm: ``"minilm"``, ``"tiny"``, ``"tiny-gpt2"`` or a directory.
+        window: context bound ``W`` in tokens (see ``IncrementalTransformer``).
+        keep: tokens kept when the window is re-encoded (default ``W // 2``).
+        layer: the hidden state used as belief (``-1``: last).
+        seed: initialisation seed of the tiny configs.
+        in_keys: ``[embedding_key]``, default ``["lm_input"]``.
+        out_keys: ``[belief_key]``, default ``["belief"]``.
+        env_index_key: default ``"env_index"``.
+        is_init_key: default ``"is_init"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> lm = FrozenLanguageModel("tiny", window=16)
+        >>> td = TensorDict({"lm_input": torch.randn(3, lm.width)}, batch_size=[3])
+        >>> lm(td)["belief"].shape
+        torch.Size([3, 32])
+    """
+
+    def __init__(
+        self,
+        lm: str | os.PathLike = "minilm",
+        window: int = 128,
+        keep: int | None = None,
+        layer: int = -1,
+        seed: int = 0,
+        in_keys: list[NestedKey] | None = None,
+        out_keys: list[NestedKey] | None = None,
+        env_index_key: NestedKey = "env_index",
+        is_init_key: NestedKey = "is_init",
+    ):
+        super().__init__()
+        self.in_keys = ["lm_input"] if in_keys is None else list(in_keys)
+        self.out_keys = ["belief"] if out_keys is None else list(out_keys)
+        self.env_index_key = env_index_key
+        self.is_init_key = is_init_key
+        self.lm_name = str(lm)
+        self.hf_model = load_hf_model(str(lm), seed)
+        self.kernel = IncrementalTransformer(TransformerWeights.from_hf(self.hf_model), window, keep, layer)
+        self.train(False)
+
+    @property
+    def width(self) -> int:
+        return self.kernel.width
+
+    @property
+    def window(self) -> int:
+        return self.kernel.window
+
+    @property
+    def input_embeddings(self) -> torch.Tensor:
+        """The LM's input-embedding matrix ``E`` (``(|V|, d_emb)``)."""
+        return self.hf_model.get_input_embeddings().weight
+
+    def train(self, mode: bool = True) -> FrozenLanguageModel:
+        # The LM is frozen: whatever is asked, it stays in eval mode (no dropout).
+        super().train(mode)
+        self.hf_model.eval()
+        return self
+
+    def allocate(self, batch_size: int) -> None:
+        self.kernel.allocate(batch_size)
+
+    def reset(self, mask: torch.Tensor) -> None:
+        self.kernel.reset(mask)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        e = tensordict.get(self.in_keys[0])
+        lead = e.shape[:-1]
+        e = e.reshape(-1, e.shape[-1])
+        rows = tensordict.get(self.env_index_key, None)
+        if rows is not None:
+            rows = rows.reshape(-1).long()
+            if self.kernel.batch_size == 0 or int(rows.max()) >= self.kernel.batch_size:
+                raise RuntimeError(
+                    f"env_index up to {int(rows.max())} but state for {self.kernel.batch_size} envs; call allocate()"
+                )
+        elif self.kernel.batch_size != e.shape[0]:
+            self.kernel.allocate(e.shape[0])
+        is_init = tensordict.get(self.is_init_key, None)
+        if is_init is not None:
+            init = is_init.reshape(-1).bool()
+            mask = torch.zeros(self.kernel.batch_size, dtype=torch.bool)
+            mask[rows if rows is not None else torch.arange(len(init))] = init
+            self.kernel.reset(mask)
+        h = self.kernel.step(e, rows)
+        tensordict.set(self.out_keys[0], h.reshape(*lead, -1))
+        return tensordict
+
+    @torch.no_grad()
+    def recompute(self, embeddings: torch.Tensor) -> torch.Tensor:
+        """Reference: the Hugging Face model's full causal pass over ``(N, T, d)`` embeddings.
+
+        Returns the belief-layer hidden states ``(N, T, d)`` at positions ``0..T-1``.
+        """
+        out = self.hf_model(inputs_embeds=embeddings, output_hidden_states=True, use_cache=False)
+        layer = self.kernel.layer
+        n_layers = len(self.kernel.weights.blocks)
+        return out.last_hidden_state if layer == n_layers else out.hidden_states[layer]

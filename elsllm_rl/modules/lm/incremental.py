@@ -1,0 +1,323 @@
+"""A per-env incremental causal pass over a frozen Hugging Face transformer."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["IncrementalTransformer", "TransformerWeights"]
+
+
+@dataclass
+class _Block:
+    qkv_w: torch.Tensor  # (3d, d)
+    qkv_b: torch.Tensor
+    out_w: torch.Tensor  # (d, d)
+    out_b: torch.Tensor
+    ln1_w: torch.Tensor
+    ln1_b: torch.Tensor
+    fc_w: torch.Tensor  # (ff, d)
+    fc_b: torch.Tensor
+    proj_w: torch.Tensor  # (d, ff)
+    proj_b: torch.Tensor
+    ln2_w: torch.Tensor
+    ln2_b: torch.Tensor
+
+
+@dataclass
+class TransformerWeights:
+    """The tensors of a BERT-style (post-LN) or GPT-2-style (pre-LN) stack, in one layout.
+
+    Built from a Hugging Face base model by :meth:`from_hf`; the tensors are views of (or,
+    for the fused QKV projection, copies of) the model's frozen parameters.
+    """
+
+    kind: str  # "post_ln" (BERT, RoBERTa) or "pre_ln" (GPT-2)
+    num_heads: int
+    eps: float
+    activation: str  # "gelu" or "gelu_tanh"
+    position: torch.Tensor  # (max_positions, d)
+    position_offset: int
+    type_embedding: torch.Tensor | None  # BERT's token-type 0 row
+    emb_ln_w: torch.Tensor | None
+    emb_ln_b: torch.Tensor | None
+    final_ln_w: torch.Tensor | None
+    final_ln_b: torch.Tensor | None
+    blocks: list[_Block]
+
+    @property
+    def width(self) -> int:
+        return self.position.shape[1]
+
+    @property
+    def max_positions(self) -> int:
+        return self.position.shape[0] - self.position_offset
+
+    @classmethod
+    def from_hf(cls, model: torch.nn.Module) -> TransformerWeights:
+        config = model.config
+        mtype = config.model_type
+        if mtype in ("bert", "roberta"):
+            act = config.hidden_act
+            if act not in ("gelu", "gelu_new", "gelu_pytorch_tanh"):
+                raise ValueError(f"unsupported activation {act!r} for {mtype}")
+            emb = model.embeddings
+            blocks = []
+            for layer in model.encoder.layer:
+                att = layer.attention.self
+                blocks.append(
+                    _Block(
+                        qkv_w=torch.cat([att.query.weight, att.key.weight, att.value.weight]).detach(),
+                        qkv_b=torch.cat([att.query.bias, att.key.bias, att.value.bias]).detach(),
+                        out_w=layer.attention.output.dense.weight.detach(),
+                        out_b=layer.attention.output.dense.bias.detach(),
+                        ln1_w=layer.attention.output.LayerNorm.weight.detach(),
+                        ln1_b=layer.attention.output.LayerNorm.bias.detach(),
+                        fc_w=layer.intermediate.dense.weight.detach(),
+                        fc_b=layer.intermediate.dense.bias.detach(),
+                        proj_w=layer.output.dense.weight.detach(),
+                        proj_b=layer.output.dense.bias.detach(),
+                        ln2_w=layer.output.LayerNorm.weight.detach(),
+                        ln2_b=layer.output.LayerNorm.bias.detach(),
+                    )
+                )
+            offset = (config.pad_token_id + 1) if mtype == "roberta" else 0
+            return cls(
+                kind="post_ln",
+                num_heads=config.num_attention_heads,
+                eps=config.layer_norm_eps,
+                activation="gelu" if act == "gelu" else "gelu_tanh",
+                position=emb.position_embeddings.weight.detach(),
+                position_offset=offset,
+                type_embedding=emb.token_type_embeddings.weight[0].detach(),
+                emb_ln_w=emb.LayerNorm.weight.detach(),
+                emb_ln_b=emb.LayerNorm.bias.detach(),
+                final_ln_w=None,
+                final_ln_b=None,
+                blocks=blocks,
+            )
+        if mtype == "gpt2":
+            blocks = []
+            for block in model.h:
+                # GPT-2's Conv1D stores (in, out): transpose to the (out, in) layout of nn.Linear.
+                blocks.append(
+                    _Block(
+                        qkv_w=block.attn.c_attn.weight.detach().T.contiguous(),
+                        qkv_b=block.attn.c_attn.bias.detach(),
+                        out_w=block.attn.c_proj.weight.detach().T.contiguous(),
+                        out_b=block.attn.c_proj.bias.detach(),
+                        ln1_w=block.ln_1.weight.detach(),
+                        ln1_b=block.ln_1.bias.detach(),
+                        fc_w=block.mlp.c_fc.weight.detach().T.contiguous(),
+                        fc_b=block.mlp.c_fc.bias.detach(),
+                        proj_w=block.mlp.c_proj.weight.detach().T.contiguous(),
+                        proj_b=block.mlp.c_proj.bias.detach(),
+                        ln2_w=block.ln_2.weight.detach(),
+                        ln2_b=block.ln_2.bias.detach(),
+                    )
+                )
+            return cls(
+                kind="pre_ln",
+                num_heads=config.n_head,
+                eps=config.layer_norm_epsilon,
+                activation="gelu_tanh",
+                position=model.wpe.weight.detach(),
+                position_offset=0,
+                type_embedding=None,
+                emb_ln_w=None,
+                emb_ln_b=None,
+                final_ln_w=model.ln_f.weight.detach(),
+                final_ln_b=model.ln_f.bias.detach(),
+                blocks=blocks,
+            )
+        raise ValueError(f"no incremental kernel for model type {mtype!r}")
+
+
+class IncrementalTransformer:
+    """Runs a frozen transformer one token per env per call, with per-env KV caches.
+
+    State per env ``i``: ``length[i]`` tokens in its cache, their key/value vectors in each
+    layer, and their input embeddings (``history``). A call appends one token to every
+    env named in ``rows``; :meth:`reset` empties the caches of the envs in a mask.
+
+    The context is bounded by ``window`` tokens. When env ``i``'s cache is full, its most
+    recent ``keep`` tokens are re-encoded from ``history`` at positions ``0..keep-1``
+    (a full causal pass), so positions never exceed ``window - 1`` (valid for absolute
+    position embeddings) and the cost of a step stays bounded however long the episode.
+    The belief is therefore the LM's hidden state over the last ``keep..window`` tokens of
+    the episode.
+
+    Args:
+        weights: the model's tensors (:meth:`TransformerWeights.from_hf`).
+        window: the context bound ``W`` (at most the model's position limit).
+        keep: tokens kept at a re-encode (default ``window // 2``).
+        layer: which hidden state is the belief: ``-1`` (default) the last (after the
+            final LayerNorm for GPT-2, as Hugging Face's ``last_hidden_state``), ``k`` in
+            ``1..num_layers`` the output of block ``k`` (only blocks up to ``k`` run).
+    """
+
+    def __init__(self, weights: TransformerWeights, window: int, keep: int | None = None, layer: int = -1):
+        n_layers = len(weights.blocks)
+        if window < 2:
+            raise ValueError(f"window must be >= 2, got {window}")
+        if window > weights.max_positions:
+            raise ValueError(
+                f"window={window} exceeds the model's {weights.max_positions} positions"
+            )
+        keep = window // 2 if keep is None else keep
+        if not 1 <= keep < window:
+            raise ValueError(f"keep must be in 1..window-1, got {keep} (window {window})")
+        if layer == -1:
+            layer = n_layers
+        if not 1 <= layer <= n_layers:
+            raise ValueError(f"layer must be -1 or in 1..{n_layers}, got {layer}")
+        self.weights = weights
+        self.window = window
+        self.keep = keep
+        self.layer = layer
+        self.width = weights.width
+        self.heads = weights.num_heads
+        self.head_dim = self.width // self.heads
+        self._blocks = weights.blocks[:layer]
+        self._final_norm = weights.final_ln_w is not None and layer == n_layers
+        self.batch_size = 0
+        self.length = torch.zeros(0, dtype=torch.long)
+
+    # ------------------------------------------------------------------ state
+    def allocate(self, batch_size: int) -> None:
+        """(Re)allocates empty caches for ``batch_size`` envs."""
+        shape = (batch_size, self.heads, self.window, self.head_dim)
+        self.keys = [torch.zeros(shape) for _ in self._blocks]
+        self.values = [torch.zeros(shape) for _ in self._blocks]
+        self.history = torch.zeros(batch_size, self.window, self.width)
+        self.length = torch.zeros(batch_size, dtype=torch.long)
+        self.batch_size = batch_size
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """Empties the caches of the envs where ``mask`` (shape ``(batch,)``) is ``True``."""
+        self.length = torch.where(mask.reshape(-1), 0, self.length)
+
+    def state_bytes(self) -> int:
+        per = sum(k.numel() + v.numel() for k, v in zip(self.keys, self.values)) + self.history.numel()
+        return 4 * per
+
+    # ------------------------------------------------------------------ compute
+    def _act(self, x: torch.Tensor) -> torch.Tensor:
+        return F.gelu(x) if self.weights.activation == "gelu" else F.gelu(x, approximate="tanh")
+
+    def _embed(self, e: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+        w = self.weights
+        h = e + w.position[positions + w.position_offset]
+        if w.type_embedding is not None:
+            h = h + w.type_embedding
+        if w.emb_ln_w is not None:
+            h = F.layer_norm(h, (self.width,), w.emb_ln_w, w.emb_ln_b, w.eps)
+        return h
+
+    def _run(self, e: torch.Tensor, start: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+        """Causal pass of ``T`` new tokens per env at cache slots ``start..start+T-1``.
+
+        ``e``: ``(N, T, d)``; ``start``: ``(N,)``; ``rows``: the envs (``None``: all, in
+        place in the caches). Returns the belief hidden state ``(N, T, d)``.
+        """
+        n, t, d = e.shape
+        slots = start[:, None] + torch.arange(t)  # (N, T)
+        h = self._embed(e, slots)
+        env_idx = torch.arange(n)[:, None].expand(n, t)
+        # Attend over the occupied slots only: 0..max(slot).
+        span = int(slots.max()) + 1
+        hidden_slot = (torch.arange(span)[None, None, :] > slots[:, :, None]).unsqueeze(1)  # (N,1,T,S)
+        hidden_slot = hidden_slot.expand(n, self.heads, t, span).reshape(n * self.heads, t, span)
+        scale = self.head_dim**-0.5
+        w = self.weights
+        for li, blk in enumerate(self._blocks):
+            keys = self.keys[li] if rows is None else self.keys[li][rows]
+            values = self.values[li] if rows is None else self.values[li][rows]
+            x = F.layer_norm(h, (d,), blk.ln1_w, blk.ln1_b, w.eps) if w.kind == "pre_ln" else h
+            qkv = F.linear(x, blk.qkv_w, blk.qkv_b).view(n, t, 3, self.heads, self.head_dim)
+            q = qkv[:, :, 0].transpose(1, 2)  # (N, H, T, hd)
+            keys[env_idx, :, slots] = qkv[:, :, 1]
+            values[env_idx, :, slots] = qkv[:, :, 2]
+            k_used = keys[:, :, :span].reshape(n * self.heads, span, self.head_dim)
+            v_used = values[:, :, :span].reshape(n * self.heads, span, self.head_dim)
+            scores = torch.bmm(q.reshape(n * self.heads, t, self.head_dim), k_used.transpose(1, 2)) * scale
+            probs = torch.softmax(scores.masked_fill_(hidden_slot, float("-inf")), dim=-1)
+            att = torch.bmm(probs, v_used).view(n, self.heads, t, self.head_dim)
+            att = F.linear(att.transpose(1, 2).reshape(n, t, d), blk.out_w, blk.out_b)
+            if w.kind == "pre_ln":
+                h = h + att
+                x = F.layer_norm(h, (d,), blk.ln2_w, blk.ln2_b, w.eps)
+                h = h + F.linear(self._act(F.linear(x, blk.fc_w, blk.fc_b)), blk.proj_w, blk.proj_b)
+            else:
+                h = F.layer_norm(h + att, (d,), blk.ln1_w, blk.ln1_b, w.eps)
+                ff = F.linear(self._act(F.linear(h, blk.fc_w, blk.fc_b)), blk.proj_w, blk.proj_b)
+                h = F.layer_norm(h + ff, (d,), blk.ln2_w, blk.ln2_b, w.eps)
+            if rows is not None:
+                self.keys[li][rows] = keys
+                self.values[li][rows] = values
+        if self._final_norm:
+            h = F.layer_norm(h, (d,), w.final_ln_w, w.final_ln_b, w.eps)
+        return h
+
+    @torch.no_grad()
+    def step(self, e: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Appends one embedded token per env and returns the belief.
+
+        Args:
+            e: ``(N, d)`` aligned embeddings of the new tokens.
+            rows: ``(N,)`` indices of the envs they belong to (``None``: all envs, ``N`` =
+                the allocated batch).
+
+        Returns:
+            ``(N, d)`` hidden states.
+        """
+        if e.shape[-1] != self.width:
+            raise ValueError(f"the LM expects embeddings of width {self.width}, got {e.shape[-1]}")
+        if rows is None and e.shape[0] != self.batch_size:
+            raise ValueError(f"{e.shape[0]} tokens for {self.batch_size} envs; pass rows for a subset")
+        length = self.length if rows is None else self.length[rows]
+        full = length >= self.window
+        if bool(full.any()):
+            self._reencode(full.nonzero().squeeze(-1) if rows is None else rows[full])
+            length = self.length if rows is None else self.length[rows]
+        env_rows = torch.arange(self.batch_size) if rows is None else rows
+        self.history[env_rows, length] = e
+        h = self._run(e[:, None], length, rows)
+        self.length = self.length.index_add(0, env_rows, torch.ones_like(env_rows))
+        return h[:, 0]
+
+    def _reencode(self, rows: torch.Tensor) -> None:
+        """Re-encodes the last ``keep`` tokens of full envs at positions ``0..keep-1``."""
+        recent = self.history[rows, self.window - self.keep :].clone()
+        self.history[rows, : self.keep] = recent
+        self._run(recent, torch.zeros(len(rows), dtype=torch.long), rows)
+        self.length[rows] = self.keep
+
+    @torch.no_grad()
+    def encode(self, e: torch.Tensor) -> torch.Tensor:
+        """A stateless causal pass over ``(N, T, d)`` embeddings at positions ``0..T-1``.
+
+        Uses scratch caches; the per-env state is untouched.
+        """
+        n, t, _ = e.shape
+        if t > self.window:
+            raise ValueError(f"{t} tokens exceed the window {self.window}")
+        saved = (self.keys, self.values)
+        shape = (n, self.heads, self.window, self.head_dim)
+        self.keys = [torch.zeros(shape) for _ in self._blocks]
+        self.values = [torch.zeros(shape) for _ in self._blocks]
+        try:
+            return self._run(e, torch.zeros(n, dtype=torch.long), None)
+        finally:
+            self.keys, self.values = saved
+
+    @staticmethod
+    def flops_per_token(weights: TransformerWeights, context: int, layers: int | None = None) -> float:
+        """Multiply-adds x2 of one new token through the stack with ``context`` cached tokens."""
+        d = weights.width
+        blocks = weights.blocks[: layers or len(weights.blocks)]
+        ff = blocks[0].fc_w.shape[0]
+        per_layer = 2 * (3 * d * d + d * d + 2 * d * ff) + 2 * 2 * context * d
+        return float(per_layer * len(blocks))
+
