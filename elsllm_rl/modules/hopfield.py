@@ -1,6 +1,7 @@
 """Modern-Hopfield retrieval over the LM's vocabulary (the MHN of ELSLLM)."""
 from __future__ import annotations
 
+import hashlib
 import math
 from collections import OrderedDict
 
@@ -51,7 +52,7 @@ class HopfieldRetrieval(TensorDictModuleBase):
         top_k: keep only the ``k`` best rows (``None``: the whole vocabulary).
         chunk_size: vocabulary rows per chunk (``None``: automatic, ``0``: never chunk).
         cache_size: remember the retrieval of up to this many distinct inputs (LRU, keyed
-            by the input's bytes). The retrieval is a deterministic function of its input,
+            by a 128-bit BLAKE2 digest of the input's bytes). The retrieval is a deterministic function of its input,
             so a hit returns what the computation would (within float rounding of a
             different batch); grid worlds repeat tokens often. ``0`` (default) disables it.
         in_keys: defaults to ``["query"]``, or ``projection.in_keys`` when folded.
@@ -154,7 +155,7 @@ class HopfieldRetrieval(TensorDictModuleBase):
         lead = x.shape[:-1]
         flat = x.detach().reshape(-1, x.shape[-1]).to(torch.float32).contiguous()
         raw = flat.numpy()
-        keys = [row.tobytes() for row in raw]
+        keys = [hashlib.blake2b(row.tobytes(), digest_size=16).digest() for row in raw]
         out = torch.empty(flat.shape[0], self.embedding_dim)
         missing = []
         for i, key in enumerate(keys):

@@ -44,7 +44,7 @@ def make_kebse(
             :class:`FrozenLanguageModel`.
         beta: Hopfield inverse temperature (``>= 0``, ``inf`` for the arg-max).
         window: LM context bound in tokens.
-        keep: tokens kept at a window re-encode (default ``window // 2``).
+        keep: tokens kept at a window re-encode (default ``window // 4``).
         layer: the LM hidden state used as belief (``-1``: the last).
         jlp_scale: ``"seed"`` (variance ``(d_a+d_o)/d_emb``) or ``"jl"`` (``1/d_emb``).
         similarity: ``"dot"`` (the paper) or ``"cosine"`` (HELM).

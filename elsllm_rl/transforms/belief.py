@@ -43,7 +43,8 @@ class BeliefTransform(Transform):
         token_dim: ``d_a + d_o``; read from the parent's spec when ``None``.
         **kebse_kwargs: the other options of :func:`~elsllm_rl.modules.make_kebse`
             (``keep``, ``layer``, ``jlp_scale``, ``similarity``, ``fold``, ``top_k``,
-            ``chunk_size``, ``retrieval_cache``, ``seed``).
+            ``chunk_size``, ``retrieval_cache``, ``seed``). ``retrieval_cache`` defaults to
+            16384 here: the retrieval of a token seen before is looked up, not recomputed.
 
     Examples:
         >>> from elsllm_rl import BeliefTransform, make_env
@@ -74,6 +75,7 @@ class BeliefTransform(Transform):
         unknown = sorted(set(kebse_kwargs) - allowed)
         if unknown:
             raise TypeError(f"BeliefTransform got unknown option(s) {unknown}; accepted: {sorted(allowed)}")
+        kebse_kwargs.setdefault("retrieval_cache", 16384)
         seed = kebse_kwargs.get("seed", 0)
         # The LM is built now (it fixes the belief width); the projection once d_in is known.
         self.lm = FrozenLanguageModel(

@@ -35,6 +35,8 @@ class ActionObservationToken(Transform):
             action spec.
         obs_low: lower bound used for scaling; defaults to the observation spec's.
         obs_high: upper bound used for scaling; defaults to the observation spec's.
+        include_action: ``False`` leaves the action part out (``x_t = flat(o_t)``), the
+            observation-only tokens of HELM.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -56,6 +58,7 @@ class ActionObservationToken(Transform):
         num_actions: int | None = None,
         obs_low: torch.Tensor | float | None = None,
         obs_high: torch.Tensor | float | None = None,
+        include_action: bool = True,
     ):
         in_keys = ["action", "observation"] if in_keys is None else list(in_keys)
         out_keys = ["token"] if out_keys is None else list(out_keys)
@@ -68,6 +71,7 @@ class ActionObservationToken(Transform):
         if num_actions is not None and num_actions < 1:
             raise ValueError(f"num_actions must be >= 1, got {num_actions}")
         self._num_actions = num_actions
+        self.include_action = include_action
         self._obs_low = obs_low
         self._obs_high = obs_high
         self._offset: torch.Tensor | None = None
@@ -147,9 +151,9 @@ class ActionObservationToken(Transform):
 
     @property
     def token_dim(self) -> int:
-        """``d_a + d_o``: the one-hot size plus the number of observation values."""
+        """``d_a + d_o``: the one-hot size (0 without the action) plus the observation size."""
         obs_spec = self._observation_spec_of_parent()
-        return self.num_actions + int(self._obs_event_shape(obs_spec).numel())
+        return self.num_actions * self.include_action + int(self._obs_event_shape(obs_spec).numel())
 
     # ----------------------------------------------------------------- compute
     def _make_token(self, last_action: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
@@ -157,6 +161,8 @@ class ActionObservationToken(Transform):
         batch_shape = last_action.shape[:-1]
         flat = obs.reshape(*batch_shape, -1).to(torch.float32)
         flat = (flat - offset) * scale
+        if not self.include_action:
+            return flat
         return torch.cat([last_action, flat], dim=-1)
 
     def _onehot(self, action: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
@@ -195,7 +201,7 @@ class ActionObservationToken(Transform):
         parent = self.parent
         obs_spec = observation_spec[self.observation_key]
         self._scaling(obs_spec)
-        d = self.num_actions + int(self._obs_event_shape(obs_spec).numel())
+        d = self.num_actions * self.include_action + int(self._obs_event_shape(obs_spec).numel())
         observation_spec[self.token_key] = Unbounded(
             shape=(*parent.batch_size, d), dtype=torch.float32, device=obs_spec.device
         )

@@ -58,7 +58,7 @@ def test_incremental_equals_recompute_across_reencodes_and_resets(name):
 
 def test_subset_rows_and_default_keep():
     lm = FrozenLanguageModel("tiny", window=8)
-    assert lm.kernel.keep == 4
+    assert lm.kernel.keep == 2
     lm.allocate(4)
     e = torch.randn(4, lm.width)
     lm(TensorDict({"lm_input": e}, batch_size=[4]))

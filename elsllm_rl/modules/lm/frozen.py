@@ -35,7 +35,7 @@ class FrozenLanguageModel(TensorDictModuleBase):
     Args:
         lm: ``"minilm"``, ``"tiny"``, ``"tiny-gpt2"`` or a directory.
         window: context bound ``W`` in tokens (see ``IncrementalTransformer``).
-        keep: tokens kept when the window is re-encoded (default ``W // 2``).
+        keep: tokens kept when the window is re-encoded (default ``W // 4``).
         layer: the hidden state used as belief (``-1``: last).
         seed: initialisation seed of the tiny configs.
         in_keys: ``[embedding_key]``, default ``["lm_input"]``.

@@ -144,14 +144,16 @@ class IncrementalTransformer:
     The context is bounded by ``window`` tokens. When env ``i``'s cache is full, its most
     recent ``keep`` tokens are re-encoded from ``history`` at positions ``0..keep-1``
     (a full causal pass), so positions never exceed ``window - 1`` (valid for absolute
-    position embeddings) and the cost of a step stays bounded however long the episode.
-    The belief is therefore the LM's hidden state over the last ``keep..window`` tokens of
-    the episode.
+    position embeddings) and the cost of a step stays bounded however long the episode:
+    on average ``1 + keep / (window - keep)`` token passes per step. The belief is the
+    LM's hidden state over the last ``keep..window`` tokens of the episode (all of it for
+    episodes shorter than the window).
 
     Args:
         weights: the model's tensors (:meth:`TransformerWeights.from_hf`).
         window: the context bound ``W`` (at most the model's position limit).
-        keep: tokens kept at a re-encode (default ``window // 2``).
+        keep: tokens kept at a re-encode (default ``window // 4``: a third of a token
+            pass extra per step on average, and at least ``window / 4`` tokens of context).
         layer: which hidden state is the belief: ``-1`` (default) the last (after the
             final LayerNorm for GPT-2, as Hugging Face's ``last_hidden_state``), ``k`` in
             ``1..num_layers`` the output of block ``k`` (only blocks up to ``k`` run).
@@ -165,7 +167,7 @@ class IncrementalTransformer:
             raise ValueError(
                 f"window={window} exceeds the model's {weights.max_positions} positions"
             )
-        keep = window // 2 if keep is None else keep
+        keep = max(1, window // 4) if keep is None else keep
         if not 1 <= keep < window:
             raise ValueError(f"keep must be in 1..window-1, got {keep} (window {window})")
         if layer == -1:

@@ -91,7 +91,7 @@ def load_hf_model(lm: str, seed: int = 0) -> torch.nn.Module:
         config.is_decoder = config.model_type != "gpt2"
         with torch.random.fork_rng():
             torch.manual_seed(seed)
-            model = AutoModel.from_config(config, attn_implementation="eager")
+            model = AutoModel.from_config(config)
     else:
         config = AutoConfig.from_pretrained(name, local_files_only=True)
         if config.model_type not in SUPPORTED_MODEL_TYPES:
@@ -102,7 +102,7 @@ def load_hf_model(lm: str, seed: int = 0) -> torch.nn.Module:
         if config.model_type != "gpt2":
             config.is_decoder = True  # run the encoder causally
             config.add_cross_attention = False
-        model = AutoModel.from_pretrained(name, config=config, local_files_only=True, attn_implementation="eager")
+        model = AutoModel.from_pretrained(name, config=config, local_files_only=True)
         logger.info("loaded %s (%s, %d layers, width %d)", name, config.model_type, config.num_hidden_layers, config.hidden_size)
     if model.get_input_embeddings() is None:
         raise ValueError(f"lm {lm!r} has no input embeddings; ELSLLM retrieves from the input-embedding matrix")

@@ -1,0 +1,29 @@
+"""ELSLLM: CNN(o_t) ⊕ frozen KEBSE belief h_t → actor-critic."""
+from __future__ import annotations
+
+from torchrl.envs import EnvBase, Transform
+
+from elsllm_rl.agents.common import ActorCritic, build_actor_critic
+from elsllm_rl.transforms.belief import BeliefTransform
+
+__all__ = ["build", "env_transforms"]
+
+
+def env_transforms(cfg) -> list[Transform]:
+    """The frozen belief of ``concat(onehot(a_{t-1}), o_t)`` tokens (the paper's KEBSE)."""
+    return [
+        BeliefTransform(
+            lm=cfg.lm,
+            beta=cfg.beta,
+            window=cfg.window,
+            in_keys=["token"],
+            out_keys=["belief"],
+            jlp_scale=cfg.jlp_scale,
+            similarity=cfg.similarity,
+            seed=cfg.kebse_seed,
+        )
+    ]
+
+
+def build(env: EnvBase, cfg) -> ActorCritic:
+    return build_actor_critic(env, belief_key="belief", features=cfg.features)

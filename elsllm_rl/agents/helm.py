@@ -1,0 +1,34 @@
+"""HELM (Paischer et al. 2022): observation-only tokens, cosine Hopfield retrieval, frozen LM.
+
+It reuses the KEBSE modules with HELM's options: no action in the token, the JL-lemma
+projection scale (std ``1/sqrt(d_emb)``), cosine similarity and its own ``beta``.
+"""
+from __future__ import annotations
+
+from torchrl.envs import EnvBase, Transform
+
+from elsllm_rl.agents.common import ActorCritic, build_actor_critic
+from elsllm_rl.transforms.belief import BeliefTransform
+from elsllm_rl.transforms.token import ActionObservationToken
+
+__all__ = ["build", "env_transforms"]
+
+
+def env_transforms(cfg) -> list[Transform]:
+    return [
+        ActionObservationToken(out_keys=["obs_token"], include_action=False),
+        BeliefTransform(
+            lm=cfg.lm,
+            beta=cfg.helm_beta,
+            window=cfg.window,
+            in_keys=["obs_token"],
+            out_keys=["belief"],
+            jlp_scale="jl",
+            similarity="cosine",
+            seed=cfg.kebse_seed,
+        ),
+    ]
+
+
+def build(env: EnvBase, cfg) -> ActorCritic:
+    return build_actor_critic(env, belief_key="belief", features=cfg.features)

@@ -1,0 +1,22 @@
+"""LSTM-PPO: the encoder followed by TorchRL's LSTMModule, trained over trajectory slices."""
+from __future__ import annotations
+
+from torchrl.envs import EnvBase, InitTracker, Transform
+from torchrl.modules import LSTMModule
+
+from elsllm_rl.agents.common import ActorCritic, build_actor_critic
+
+__all__ = ["build", "env_transforms"]
+
+
+def _lstm(cfg) -> LSTMModule:
+    return LSTMModule(input_size=cfg.features, hidden_size=cfg.lstm_hidden, in_key="features", out_key="memory")
+
+
+def env_transforms(cfg) -> list[Transform]:
+    """``is_init`` marks episode starts; the primer adds the recurrent state to the specs."""
+    return [InitTracker(), _lstm(cfg).make_tensordict_primer()]
+
+
+def build(env: EnvBase, cfg) -> ActorCritic:
+    return build_actor_critic(env, features=cfg.features, memory=_lstm(cfg), memory_out_key="memory")

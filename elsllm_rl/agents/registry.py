@@ -1,0 +1,33 @@
+"""The agents ``recipes/train.py`` can train, by name."""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from elsllm_rl.agents import elsllm, helm, lstm_ppo, ppo
+
+__all__ = ["AGENTS", "AgentSpec", "get_agent"]
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """An agent: the env transforms it needs and the actor-critic it trains."""
+
+    name: str
+    env_transforms: Callable
+    build: Callable
+    description: str
+
+
+AGENTS: dict[str, AgentSpec] = {
+    "elsllm": AgentSpec("elsllm", elsllm.env_transforms, elsllm.build, "CNN + frozen LM belief of (a_{t-1}, o_t) tokens"),
+    "ppo": AgentSpec("ppo", ppo.env_transforms, ppo.build, "CNN, no memory"),
+    "lstm_ppo": AgentSpec("lstm_ppo", lstm_ppo.env_transforms, lstm_ppo.build, "CNN + LSTM trained over sequences"),
+    "helm": AgentSpec("helm", helm.env_transforms, helm.build, "CNN + frozen LM belief of o_t tokens, cosine retrieval"),
+}
+
+
+def get_agent(name: str) -> AgentSpec:
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; accepted: {', '.join(AGENTS)}")
+    return AGENTS[name]

@@ -1,0 +1,63 @@
+"""Per-episode figures from collected data, and the paper's final-window summary."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+
+__all__ = ["EpisodeLog", "finished_episodes"]
+
+
+def finished_episodes(data: TensorDictBase) -> dict[str, torch.Tensor]:
+    """Return, length and success of each episode that ends in ``data``.
+
+    Reads ``("next", "episode_return" | "episode_length" | "episode_success")`` where
+    ``("next", "done")`` is set (see :class:`~elsllm_rl.transforms.EpisodeStatistics`).
+    """
+    done = data.get(("next", "done")).reshape(-1)
+    out = {}
+    for key in ("episode_return", "episode_length", "episode_success"):
+        out[key] = data.get(("next", key)).reshape(-1)[done].to(torch.float32)
+    return out
+
+
+@dataclass
+class EpisodeLog:
+    """Finished episodes with the frame count at which each ended.
+
+    :meth:`final` gives the paper's "final" figures: the mean over the episodes that
+    ended within the last ``window`` environment frames.
+    """
+
+    frames: list[int] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    lengths: list[float] = field(default_factory=list)
+    successes: list[float] = field(default_factory=list)
+
+    def add(self, frame: int, episodes: dict[str, torch.Tensor]) -> None:
+        n = episodes["episode_return"].numel()
+        self.frames += [frame] * n
+        self.returns += episodes["episode_return"].tolist()
+        self.lengths += episodes["episode_length"].tolist()
+        self.successes += episodes["episode_success"].tolist()
+
+    def final(self, total_frames: int, window: int) -> dict[str, float]:
+        keep = [i for i, f in enumerate(self.frames) if f > total_frames - window]
+        if not keep:
+            nan = float("nan")
+            return {"final_return": nan, "final_episode_length": nan, "final_success_rate": nan, "final_episodes": 0}
+        mean = lambda xs: float(sum(xs[i] for i in keep) / len(keep))  # noqa: E731
+        return {
+            "final_return": mean(self.returns),
+            "final_episode_length": mean(self.lengths),
+            "final_success_rate": mean(self.successes),
+            "final_episodes": len(keep),
+        }
+
+    def state_dict(self) -> dict:
+        return {"frames": self.frames, "returns": self.returns, "lengths": self.lengths, "successes": self.successes}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.frames, self.returns = list(state["frames"]), list(state["returns"])
+        self.lengths, self.successes = list(state["lengths"]), list(state["successes"])

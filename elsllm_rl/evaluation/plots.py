@@ -1,0 +1,88 @@
+"""Training curves: return, episode length and success rate against frames."""
+from __future__ import annotations
+
+import csv
+import pathlib
+from collections import defaultdict
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["plot_runs", "read_metrics"]
+
+_PANELS = (("episode_return", "episode return"), ("episode_length", "episode length"), ("success_rate", "success rate"))
+
+
+def read_metrics(run_dir: str | pathlib.Path) -> dict[str, np.ndarray]:
+    """Columns of a run's ``metrics.csv`` as float arrays (empty cells are NaN)."""
+    path = pathlib.Path(run_dir) / "metrics.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist: not a run directory")
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{path} has no rows yet")
+    return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]}
+
+
+def _label(run_dir: pathlib.Path) -> str:
+    summary = run_dir / "summary.json"
+    if summary.is_file():
+        import json
+
+        s = json.loads(summary.read_text())
+        return f"{s.get('agent')} {s.get('env')}"
+    return run_dir.name.rsplit("_s", 1)[0]
+
+
+def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, smooth: int = 5, title: str | None = None):
+    """Draws one curve per group of runs (runs of one agent and env: mean and min-max band
+    over seeds, on a common frame grid) in three panels, and saves a PNG.
+
+    Args:
+        run_dirs: run directories holding ``metrics.csv``.
+        out: the PNG path.
+        smooth: moving-average window in iterations.
+        title: figure title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups: dict[str, list[dict[str, np.ndarray]]] = defaultdict(list)
+    for d in run_dirs:
+        d = pathlib.Path(d)
+        groups[_label(d)].append(read_metrics(d))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for label, runs in sorted(groups.items()):
+        top = min(r["frames"].max() for r in runs)
+        grid = np.linspace(0, top, 200)
+        for ax, (key, name) in zip(axes, _PANELS):
+            curves = []
+            for r in runs:
+                y = r[key].copy()
+                ok = ~np.isnan(y)
+                if ok.sum() == 0:
+                    continue
+                y = np.interp(np.arange(len(y)), np.flatnonzero(ok), y[ok])
+                if smooth > 1 and len(y) >= smooth:
+                    y = np.convolve(np.pad(y, (smooth - 1, 0), mode="edge"), np.ones(smooth) / smooth, mode="valid")
+                curves.append(np.interp(grid, r["frames"], y))
+            if not curves:
+                continue
+            c = np.stack(curves)
+            line = ax.plot(grid, c.mean(0), label=f"{label} (n={len(curves)})")[0]
+            if len(curves) > 1:
+                ax.fill_between(grid, c.min(0), c.max(0), color=line.get_color(), alpha=0.2)
+            ax.set_xlabel("environment frames")
+            ax.set_title(name)
+    axes[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,126 @@
+"""Trainable perceptual encoders of the current observation."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+__all__ = ["ObservationEncoder", "ImpalaCNN", "encoder_kind_for"]
+
+_KINDS = ("minigrid_symbolic", "grid_rgb", "minigrid_rgb", "impala")
+
+
+def encoder_kind_for(obs_shape: tuple[int, ...]) -> str:
+    """Picks the CNN for an observation shape (``HWC`` for grids, ``CHW`` for Procgen).
+
+    ``(7, 7, 3)``: MiniGrid's symbolic grid; ``(9, 9, 3)`` (or any side < 16): a small grid
+    CNN; ``(56, 56, 3)``: MiniGrid's RGB view; ``(3, 64, 64)``: Procgen, the IMPALA CNN.
+    """
+    if len(obs_shape) != 3:
+        raise ValueError(f"the encoder expects an image observation (3 dims), got shape {obs_shape}")
+    if obs_shape[0] == 3 and obs_shape[-1] != 3:
+        return "impala"
+    h = obs_shape[0]
+    if obs_shape == (7, 7, 3):
+        return "minigrid_symbolic"
+    if h < 16:
+        return "grid_rgb"
+    return "minigrid_rgb"
+
+
+class _ResidualBlock(nn.Module):
+    def __init__(self, channels: int):
+        super().__init__()
+        self.conv0 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.conv1 = nn.Conv2d(channels, channels, 3, padding=1)
+
+    def forward(self, x):
+        return x + self.conv1(torch.relu(self.conv0(torch.relu(x))))
+
+
+class ImpalaCNN(nn.Module):
+    """The IMPALA CNN (Espeholt et al. 2018) used by Procgen agents: 3 stages of
+    conv, max-pool and two residual blocks (16, 32, 32 channels)."""
+
+    def __init__(self, in_channels: int = 3, channels: tuple[int, ...] = (16, 32, 32)):
+        super().__init__()
+        layers = []
+        for out in channels:
+            layers += [
+                nn.Conv2d(in_channels, out, 3, padding=1),
+                nn.MaxPool2d(3, stride=2, padding=1),
+                _ResidualBlock(out),
+                _ResidualBlock(out),
+            ]
+            in_channels = out
+        layers += [nn.ReLU(), nn.Flatten()]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x):
+        return self.net(x)
+
+
+class ObservationEncoder(nn.Module):
+    """Scales a ``uint8`` observation to [0, 1] by its spec bounds and encodes it.
+
+    Args:
+        obs_shape: the observation's shape without batch dims (``HWC`` grids, ``CHW``
+            Procgen).
+        obs_low: lower bound per value (broadcastable to ``obs_shape``), e.g. the spec's.
+        obs_high: upper bound per value; the symbolic MiniGrid grid uses its true ranges.
+        features: output width.
+        kind: ``"auto"`` (by shape, see :func:`encoder_kind_for`), ``"minigrid_symbolic"``,
+            ``"grid_rgb"``, ``"minigrid_rgb"`` or ``"impala"``.
+
+    Examples:
+        >>> import torch
+        >>> enc = ObservationEncoder((56, 56, 3), 0, 255, features=256)
+        >>> enc(torch.randint(0, 256, (4, 56, 56, 3), dtype=torch.uint8)).shape
+        torch.Size([4, 256])
+    """
+
+    def __init__(self, obs_shape, obs_low, obs_high, features: int = 256, kind: str = "auto"):
+        super().__init__()
+        obs_shape = tuple(int(s) for s in obs_shape)
+        kind = encoder_kind_for(obs_shape) if kind == "auto" else kind
+        if kind not in _KINDS:
+            raise ValueError(f"encoder kind must be 'auto' or one of {_KINDS}, got {kind!r}")
+        self.kind = kind
+        self.obs_shape = obs_shape
+        self.channels_last = kind != "impala"
+        low = torch.as_tensor(obs_low, dtype=torch.float32).expand(obs_shape).clone()
+        span = (torch.as_tensor(obs_high, dtype=torch.float32).expand(obs_shape) - low).clamp_min(1e-8)
+        self.register_buffer("_low", low)
+        self.register_buffer("_inv_span", 1.0 / span)
+        c = obs_shape[-1] if self.channels_last else obs_shape[0]
+        if kind == "minigrid_symbolic":  # the RL-zoo / torch-ac MiniGrid CNN
+            trunk = nn.Sequential(
+                nn.Conv2d(c, 16, 2), nn.ReLU(), nn.MaxPool2d(2), nn.Conv2d(16, 32, 2), nn.ReLU(),
+                nn.Conv2d(32, 64, 2), nn.ReLU(), nn.Flatten(),
+            )
+        elif kind == "grid_rgb":
+            trunk = nn.Sequential(
+                nn.Conv2d(c, 32, 3, padding=1), nn.ReLU(), nn.Conv2d(32, 64, 3), nn.ReLU(),
+                nn.Conv2d(64, 64, 3), nn.ReLU(), nn.Flatten(),
+            )
+        elif kind == "minigrid_rgb":  # Nature-style CNN on the 56x56 view
+            trunk = nn.Sequential(
+                nn.Conv2d(c, 32, 8, stride=4), nn.ReLU(), nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+                nn.Conv2d(64, 64, 3), nn.ReLU(), nn.Flatten(),
+            )
+        else:
+            trunk = ImpalaCNN(c)
+        with torch.no_grad():
+            flat = trunk(torch.zeros(1, *self._chw(obs_shape))).shape[-1]
+        self.trunk = trunk
+        self.head = nn.Sequential(nn.Linear(flat, features), nn.ReLU())
+        self.features = features
+
+    def _chw(self, shape):
+        return (shape[2], shape[0], shape[1]) if self.channels_last else shape
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        lead = obs.shape[: obs.ndim - 3]
+        x = (obs.reshape(-1, *self.obs_shape).to(torch.float32) - self._low) * self._inv_span
+        if self.channels_last:
+            x = x.permute(0, 3, 1, 2)
+        return self.head(self.trunk(x)).reshape(*lead, self.features)

@@ -1,0 +1,70 @@
+"""Checkpoints: policy, optimiser, config, frame count and RNG states, written atomically."""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import random
+
+import numpy as np
+import torch
+
+from elsllm_rl.training.config import config_fingerprint
+
+__all__ = ["CHECKPOINT_NAME", "ConfigMismatchError", "load_checkpoint", "save_checkpoint"]
+
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+class ConfigMismatchError(ValueError):
+    """A checkpoint was written by a run with another configuration."""
+
+
+def rng_states() -> dict:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+
+
+def set_rng_states(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
+def save_checkpoint(run_dir: pathlib.Path, state: dict) -> pathlib.Path:
+    """Writes ``state`` to ``run_dir/checkpoint.pt`` (temp file, then rename: a kill
+    during the write leaves the previous checkpoint intact)."""
+    path = pathlib.Path(run_dir) / CHECKPOINT_NAME
+    tmp = path.with_suffix(".pt.tmp")
+    torch.save({**state, "rng": rng_states()}, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(run_dir: pathlib.Path, cfg: dict) -> dict:
+    """Loads a run's checkpoint and checks it was written by the same configuration.
+
+    Keys that do not change the model or the optimisation (``total_frames``,
+    ``num_workers``, logging) may differ.
+
+    Raises:
+        FileNotFoundError: no checkpoint in ``run_dir``.
+        ConfigMismatchError: the checkpoint's configuration differs; the message lists
+            the keys.
+    """
+    path = pathlib.Path(run_dir) / CHECKPOINT_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"resume={str(run_dir)!r}: no {CHECKPOINT_NAME} there")
+    state = torch.load(path, weights_only=False)
+    saved, now = config_fingerprint(state["config"]), config_fingerprint(cfg)
+    diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+    if diff:
+        details = ", ".join(f"{k}: checkpoint {saved.get(k)!r} vs now {now.get(k)!r}" for k in diff)
+        raise ConfigMismatchError(f"checkpoint in {str(run_dir)!r} is from another config ({details})")
+    return state
+
+
+def write_json(path: pathlib.Path, obj: dict) -> None:
+    path = pathlib.Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=float) + "\n")
+    os.replace(tmp, path)

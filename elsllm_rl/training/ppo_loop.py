@@ -1,0 +1,301 @@
+"""The PPO loop shared by every agent: TorchRL collector, GAE, ClipPPOLoss, minibatch epochs."""
+from __future__ import annotations
+
+import csv
+import functools
+import logging
+import math
+import pathlib
+import time
+from types import SimpleNamespace
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.envs import EnvBase
+from torchrl.modules import set_recurrent_mode
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from elsllm_rl.agents import get_agent
+from elsllm_rl.envs import make_env
+from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
+from elsllm_rl.training.checkpoint import load_checkpoint, save_checkpoint, set_rng_states, write_json
+
+__all__ = ["METRIC_COLUMNS", "make_training_env", "train"]
+
+logger = logging.getLogger(__name__)
+
+#: the columns of metrics.csv, in order
+METRIC_COLUMNS = (
+    "iteration", "frames", "fps", "episode_return", "episode_length", "success_rate", "episodes",
+    "loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction",
+    "lr", "ent_coef", "time_collect", "time_update",
+)
+
+
+def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
+    """The env an agent trains on: ``make_env`` plus the agent's env transforms (the frozen
+    belief for ELSLLM and HELM, ``is_init`` and the recurrent-state primer for LSTM-PPO).
+    Picklable through ``functools.partial``, so collector workers build their own."""
+    env = make_env(cfg["env"], num_envs=num_envs, seed=seed, **cfg["env_options"])
+    for transform in get_agent(cfg["agent"]).env_transforms(SimpleNamespace(**cfg)):
+        env.append_transform(transform)
+    return env
+
+
+def _default_run_dir(cfg: dict) -> pathlib.Path:
+    env = str(cfg["env"]).replace("/", "-").replace(":", "-")
+    return pathlib.Path("runs") / f"{cfg['agent']}_{env}_s{cfg['seed']}"
+
+
+def _linear(start: float, end: float | None, progress: float) -> float:
+    return start if end is None else start + (end - start) * min(max(progress, 0.0), 1.0)
+
+
+def _mean(x: torch.Tensor) -> float:
+    return float(x.mean()) if x.numel() else float("nan")
+
+
+class _MetricsWriter:
+    def __init__(self, path: pathlib.Path, keep_until_iteration: int | None):
+        self.path = path
+        rows = []
+        if keep_until_iteration is not None and path.is_file():
+            # resuming: keep the rows the checkpoint covers, drop the ones after it
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= keep_until_iteration]
+        self.file = path.open("w", newline="")
+        self.writer = csv.DictWriter(self.file, fieldnames=METRIC_COLUMNS)
+        self.writer.writeheader()
+        for r in rows:
+            self.writer.writerow(r)
+        self.file.flush()
+
+    def write(self, row: dict) -> None:
+        self.writer.writerow({k: row.get(k, "") for k in METRIC_COLUMNS})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _extra_loggers(cfg: dict, run_dir: pathlib.Path):
+    loggers = []
+    for name in cfg.get("loggers") or []:
+        from torchrl.record.loggers import get_logger
+
+        loggers.append(get_logger(name, logger_name=str(run_dir), experiment_name=run_dir.name))
+    return loggers
+
+
+def train(cfg: dict) -> dict:
+    """Trains ``cfg["agent"]`` on ``cfg["env"]`` with PPO; returns the summary.
+
+    Writes into the run directory ``metrics.csv`` (one row per iteration),
+    ``checkpoint.pt`` (every ``checkpoint_every`` iterations and at the end),
+    ``config.json``, ``summary.json`` (the final-window figures) and ``curves.png``.
+    ``cfg["resume"]`` names a run directory to continue from its checkpoint.
+    """
+    resume = cfg.get("resume")
+    run_dir = pathlib.Path(resume or cfg.get("run_dir") or _default_run_dir(cfg))
+    state = None
+    if resume:
+        state = load_checkpoint(run_dir, cfg)
+    elif (run_dir / "checkpoint.pt").exists():
+        raise FileExistsError(
+            f"{run_dir} already holds a run; pass resume={run_dir} to continue it or choose another run_dir"
+        )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json(run_dir / "config.json", cfg)
+
+    workers = int(cfg["num_workers"])
+    threads = cfg.get("threads") or max(1, (torch.get_num_threads() if workers == 1 else 2 // workers) or 1)
+    torch.set_num_threads(int(threads))
+    torch.manual_seed(cfg["seed"])
+    agent_spec = get_agent(cfg["agent"])
+    envs_per_worker = cfg["num_envs"] // workers
+    frames_per_batch = cfg["num_envs"] * cfg["rollout_len"]
+    start_iteration = 0 if state is None else state["iteration"]
+    frames_done = 0 if state is None else state["frames"]
+    # a resumed run reseeds its envs, so it does not replay the episodes it already saw
+    env_seed = cfg["seed"] * 1000 + start_iteration
+
+    env = make_training_env(cfg, envs_per_worker, env_seed)
+    net = agent_spec.build(env, SimpleNamespace(**cfg))
+    optimizer = torch.optim.AdamW(net.operator.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    loss_module = ClipPPOLoss(
+        net.actor,
+        net.critic,
+        clip_epsilon=cfg["clip_eps"],
+        entropy_coeff=cfg["ent_coef"],
+        critic_coeff=cfg["vf_coef"],
+        loss_critic_type="l2",
+        normalize_advantage=True,
+    )
+    advantage = GAE(
+        gamma=cfg["gamma"], lmbda=cfg["gae_lambda"], value_network=net.critic, average_gae=False,
+        deactivate_vmap=net.recurrent,
+    )
+    episodes = EpisodeLog()
+    if state is not None:
+        net.operator.load_state_dict(state["policy"])
+        optimizer.load_state_dict(state["optimizer"])
+        episodes.load_state_dict(state["episodes"])
+        set_rng_states(state["rng"])
+        logger.info("resumed %s at %d frames (iteration %d)", run_dir, frames_done, start_iteration)
+
+    remaining = max(cfg["total_frames"] - frames_done, 0)
+    total_iterations = math.ceil(cfg["total_frames"] / frames_per_batch)
+    if workers == 1:
+        collector = Collector(env, net.actor, frames_per_batch=frames_per_batch, total_frames=remaining or frames_per_batch)
+    else:
+        from torchrl.weight_update import SharedMemWeightSyncScheme
+
+        env.close()
+        make = [
+            functools.partial(make_training_env, cfg, envs_per_worker, env_seed + 100 * w) for w in range(workers)
+        ]
+        collector = MultiSyncCollector(
+            make,
+            net.actor,
+            frames_per_batch=frames_per_batch,
+            total_frames=remaining or frames_per_batch,
+            cat_results="stack",
+            weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
+        )
+    metrics = _MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
+    extra = _extra_loggers(cfg, run_dir)
+    minibatch = frames_per_batch // cfg["minibatches"]
+    buffer = ReplayBuffer(
+        storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(), batch_size=minibatch
+    )
+
+    progress = None
+    if cfg.get("progress", True):
+        from tqdm import tqdm
+
+        progress = tqdm(total=cfg["total_frames"], initial=frames_done, unit="frames", dynamic_ncols=True)
+
+    iteration = start_iteration
+
+    def checkpoint():
+        save_checkpoint(
+            run_dir,
+            {
+                "policy": net.operator.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "config": cfg,
+                "frames": frames_done,
+                "iteration": iteration,
+                "episodes": episodes.state_dict(),
+            },
+        )
+
+    try:
+        t_collect = time.perf_counter()
+        for data in (collector if remaining > 0 else []):
+            t_update = time.perf_counter()
+            collect_time = t_update - t_collect
+            data = data.reshape(-1, data.shape[-1])  # (envs, time)
+            iteration += 1
+            frames_done += data.numel()
+            progress_frac = frames_done / cfg["total_frames"]
+            lr = _linear(cfg["lr"], 0.0 if cfg["lr_anneal"] else None, progress_frac)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            ent = _linear(cfg["ent_coef"], cfg["ent_coef_final"], progress_frac)
+            loss_module.entropy_coeff.fill_(ent)
+
+            stats = _update(cfg, net, data, advantage, loss_module, optimizer, buffer)
+            if workers > 1:
+                collector.update_policy_weights_()
+            update_time = time.perf_counter() - t_update
+            done_eps = finished_episodes(data)
+            episodes.add(frames_done, done_eps)
+            row = {
+                "iteration": iteration,
+                "frames": frames_done,
+                "fps": data.numel() / (collect_time + update_time),
+                "episode_return": _mean(done_eps["episode_return"]),
+                "episode_length": _mean(done_eps["episode_length"]),
+                "success_rate": _mean(done_eps["episode_success"]),
+                "episodes": done_eps["episode_return"].numel(),
+                "lr": lr,
+                "ent_coef": ent,
+                "time_collect": collect_time,
+                "time_update": update_time,
+                **stats,
+            }
+            metrics.write(row)
+            for lg in extra:
+                for k, v in row.items():
+                    if isinstance(v, (int, float)) and not math.isnan(v):
+                        lg.log_scalar(k, v, step=frames_done)
+            if progress is not None:
+                progress.update(data.numel())
+                progress.set_postfix(fps=f"{row['fps']:.0f}", ret=f"{row['episode_return']:.2f}", succ=f"{row['success_rate']:.2f}")
+            else:
+                logger.info("iter %d/%d frames %d fps %.0f return %.3f", iteration, total_iterations, frames_done, row["fps"], row["episode_return"])
+            if iteration % cfg["checkpoint_every"] == 0:
+                checkpoint()
+            t_collect = time.perf_counter()
+        checkpoint()
+    finally:
+        if progress is not None:
+            progress.close()
+        metrics.close()
+        collector.shutdown()
+
+    summary = {
+        "agent": cfg["agent"],
+        "env": cfg["env"],
+        "seed": cfg["seed"],
+        "frames": frames_done,
+        "final_window": cfg["final_window"],
+        **episodes.final(frames_done, cfg["final_window"]),
+        "run_dir": str(run_dir),
+    }
+    write_json(run_dir / "summary.json", summary)
+    try:
+        from elsllm_rl.evaluation.plots import plot_runs
+
+        summary["curves"] = str(plot_runs([run_dir], run_dir / "curves.png", title=f"{cfg['agent']} on {cfg['env']}"))
+    except (ValueError, FileNotFoundError) as err:  # no rows yet
+        logger.warning("no curves: %s", err)
+    return summary
+
+
+def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer) -> dict:
+    """PPO epochs over one batch; returns the mean losses of the last epoch."""
+    sums: dict[str, float] = {}
+    count = 0
+    params = list(net.operator.parameters())
+    for epoch in range(cfg["epochs"]):
+        with torch.no_grad(), set_recurrent_mode(net.recurrent):
+            advantage(data)
+        if net.recurrent:
+            # whole env sequences per minibatch, so the LSTM sees its episodes in order
+            perm = torch.randperm(data.shape[0]).chunk(cfg["minibatches"])
+            batches = (data[idx] for idx in perm)
+        else:
+            buffer.empty()
+            buffer.extend(data.reshape(-1))
+            batches = iter(buffer)
+        last_epoch = epoch == cfg["epochs"] - 1
+        for batch in batches:
+            with set_recurrent_mode(net.recurrent):
+                out = loss_module(batch)
+            loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg["max_grad_norm"])
+            optimizer.step()
+            if last_epoch:
+                count += 1
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction"):
+                    if key in out.keys():
+                        sums[key] = sums.get(key, 0.0) + float(out[key].detach().mean())
+    return {k: v / max(count, 1) for k, v in sums.items()}

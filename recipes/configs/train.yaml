@@ -1,0 +1,52 @@
+# Configuration of recipes/train.py. Every key can be overridden on the command line as
+# key=value (e.g. agent=ppo env=Unlock seed=1 total_frames=300000). Per-task defaults
+# from HELM's published MiniGrid settings are in tasks.yaml and apply between this file
+# and the command line.
+
+# --- what to train
+agent: elsllm            # elsllm | ppo | lstm_ppo | helm
+env: DoorKey-5x5         # any id make_env accepts (RandomMaze, DoorKey-5x5, ..., procgen:maze)
+env_options: {}          # passed to make_env, e.g. {obs_mode: symbolic}
+seed: 0
+
+# --- budget and collection
+total_frames: 500000     # environment frames (steps summed over envs); HELM: MiniGrid 500k
+num_envs: 16             # envs in total, split over the workers
+num_workers: 1           # 1: one process (Collector); >1: MultiSyncCollector, one LM per worker
+rollout_len: 128         # steps per env per iteration (frames per batch = num_envs * rollout_len)
+
+# --- PPO (HELM's defaults)
+epochs: 3
+minibatches: 8
+lr: 1.0e-4
+lr_anneal: false         # linear decay of the learning rate to 0
+weight_decay: 0.0        # AdamW
+gamma: 0.99
+gae_lambda: 0.99
+clip_eps: 0.2
+ent_coef: 0.05
+ent_coef_final: null     # if set, the entropy coefficient decays linearly to it
+vf_coef: 0.5
+max_grad_norm: 0.5
+
+# --- networks
+features: 256            # CNN output width
+lstm_hidden: 256         # lstm_ppo
+
+# --- the frozen belief (elsllm, helm)
+lm: minilm               # minilm | tiny | tiny-gpt2 | path to a Hugging Face model directory
+beta: 1.0                # ELSLLM's Hopfield inverse temperature (dot-product retrieval)
+helm_beta: 10.0          # HELM's (cosine retrieval)
+window: 128              # LM context bound in tokens
+jlp_scale: seed          # seed: variance (d_a+d_o)/d_emb | jl: 1/d_emb
+similarity: dot          # dot (the paper) | cosine
+kebse_seed: 0            # seed of the projection P
+
+# --- run directory, logging, checkpoints
+run_dir: null            # default: runs/<agent>_<env>_s<seed>
+resume: null             # a run directory to continue
+checkpoint_every: 10     # iterations between checkpoints (and one at the end)
+final_window: 20480      # the paper's "final" figure: mean over the last 20,480 env steps
+loggers: []              # extra loggers: tensorboard, wandb (torchrl.record.loggers)
+progress: true           # tqdm progress bar
+threads: null            # torch threads per process (default: cores / workers)

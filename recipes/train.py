@@ -1,0 +1,43 @@
+"""Train an agent with PPO: ELSLLM, PPO, LSTM-PPO or HELM, on any env of the paper.
+
+Run from the repository root with the project's environment:
+
+    .venv/bin/python recipes/train.py agent=elsllm env=DoorKey-5x5 seed=0 total_frames=200000
+
+Every key of recipes/configs/train.yaml can be overridden as key=value; per-task
+defaults (HELM's MiniGrid settings) come from recipes/configs/tasks.yaml. The run
+directory (default runs/<agent>_<env>_s<seed>) receives metrics.csv, checkpoint.pt,
+config.json, summary.json and curves.png; resume=<run dir> continues a stopped run.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+
+from elsllm_rl.training import load_config, train
+
+
+def main(argv: list[str]) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__)
+        return 0
+    try:
+        cfg = load_config(argv)
+    except ValueError as err:
+        print(f"train.py: {err}", file=sys.stderr)
+        return 2
+    print("config: " + " ".join(f"{k}={v}" for k, v in sorted(cfg.items())), flush=True)
+    summary = train(cfg)
+    print(
+        f"final ({summary['final_window']} frames window): return {summary['final_return']:.3f}, "
+        f"episode length {summary['final_episode_length']:.1f}, success {summary['final_success_rate']:.2f}"
+    )
+    print(f"run directory: {summary['run_dir']}")
+    if "curves" in summary:
+        print(f"curves: {summary['curves']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
