@@ -77,7 +77,8 @@ def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, s
                 ax.fill_between(grid, c.min(0), c.max(0), color=line.get_color(), alpha=0.2)
             ax.set_xlabel("environment frames")
             ax.set_title(name)
-    axes[0].legend(fontsize=8)
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

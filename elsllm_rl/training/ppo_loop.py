@@ -5,6 +5,7 @@ import csv
 import functools
 import logging
 import math
+import os
 import pathlib
 import time
 from types import SimpleNamespace
@@ -112,7 +113,8 @@ def train(cfg: dict) -> dict:
     write_json(run_dir / "config.json", cfg)
 
     workers = int(cfg["num_workers"])
-    threads = cfg.get("threads") or max(1, (torch.get_num_threads() if workers == 1 else 2 // workers) or 1)
+    # the main process gets the cores the workers leave (it runs the updates)
+    threads = cfg.get("threads") or max(1, (os.cpu_count() or 1) // workers)
     torch.set_num_threads(int(threads))
     torch.manual_seed(cfg["seed"])
     agent_spec = get_agent(cfg["agent"])
@@ -150,7 +152,13 @@ def train(cfg: dict) -> dict:
     remaining = max(cfg["total_frames"] - frames_done, 0)
     total_iterations = math.ceil(cfg["total_frames"] / frames_per_batch)
     if workers == 1:
-        collector = Collector(env, net.actor, frames_per_batch=frames_per_batch, total_frames=remaining or frames_per_batch)
+        collector = Collector(
+            env,
+            net.actor,
+            frames_per_batch=frames_per_batch,
+            total_frames=remaining or frames_per_batch,
+            auto_register_policy_transforms=False,  # the agent's env transforms are explicit
+        )
     else:
         from torchrl.weight_update import SharedMemWeightSyncScheme
 
@@ -164,6 +172,7 @@ def train(cfg: dict) -> dict:
             frames_per_batch=frames_per_batch,
             total_frames=remaining or frames_per_batch,
             cat_results="stack",
+            auto_register_policy_transforms=False,
             weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
         )
     metrics = _MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)

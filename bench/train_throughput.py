@@ -1,0 +1,89 @@
+"""End-to-end training throughput (collection + PPO updates) of every agent on DoorKey-5x5.
+
+16 envs, the recipe's DoorKey-5x5 settings (rollout 32, 3 epochs, 8 minibatches), the
+embedded MiniLM for ELSLLM and HELM; single process (Collector) and 2 workers
+(MultiSyncCollector), side by side in one run. fps is frames over the wall time of the
+measured iterations (the first iterations, start-up and warm-up, are left out).
+
+Usage: .venv/bin/python bench/train_throughput.py [--obs-modes symbolic rgb] [--iterations 6]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import pathlib
+import tempfile
+
+from elsllm_rl.training import load_config, train
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "benchmarks.md"
+START, END = "<!-- train_throughput:start -->", "<!-- train_throughput:end -->"
+AGENTS = ("ppo", "elsllm", "helm", "lstm_ppo")
+
+
+def measure(agent: str, obs_mode: str, workers: int, iterations: int, warmup: int) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        frames = 16 * 32 * (iterations + warmup)
+        cfg = load_config(
+            [
+                f"agent={agent}", "env=DoorKey-5x5", f"env_options={{obs_mode: {obs_mode}}}", f"num_workers={workers}",
+                f"total_frames={frames}", f"run_dir={tmp}/run", "progress=false", "checkpoint_every=1000",
+            ]
+        )
+        train(cfg)
+        with open(f"{tmp}/run/metrics.csv") as f:
+            rows = list(csv.DictReader(f))[warmup:]
+        time = sum(float(r["time_collect"]) + float(r["time_update"]) for r in rows)
+        return sum(16 * 32 for _ in rows) / time
+
+
+def write_doc(section: str) -> None:
+    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
+    block = f"{START}\n{section}\n{END}"
+    if START in text and END in text:
+        head, rest = text.split(START, 1)
+        text = head + block + rest.split(END, 1)[1]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    DOC.write_text(text)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--obs-modes", nargs="+", default=["symbolic", "rgb"])
+    parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--no-doc", action="store_true")
+    args = parser.parse_args()
+    results = {}
+    for mode in args.obs_modes:
+        for workers in (1, 2):
+            for agent in AGENTS:
+                fps = measure(agent, mode, workers, args.iterations, args.warmup)
+                results[(mode, workers, agent)] = fps
+                print(f"{mode:>8} workers={workers} {agent:>8}: {fps:7.0f} frames/s", flush=True)
+    lines = [
+        "## Training throughput (`bench/train_throughput.py`)",
+        "",
+        "DoorKey-5x5, 16 envs, rollout 32, 3 epochs x 8 minibatches, embedded MiniLM (W=128) for "
+        f"ELSLLM and HELM; frames/s of collection + updates over {args.iterations} iterations after "
+        f"{args.warmup} warm-up iterations.",
+        "",
+        "| observation | workers | " + " | ".join(AGENTS) + " | ELSLLM / PPO |",
+        "| --- | --- | " + " | ".join("---" for _ in AGENTS) + " | --- |",
+    ]
+    for mode in args.obs_modes:
+        for workers in (1, 2):
+            cells = [f"{results[(mode, workers, a)]:.0f}" for a in AGENTS]
+            ratio = results[(mode, workers, "elsllm")] / results[(mode, workers, "ppo")]
+            lines.append(f"| {mode} | {workers} | " + " | ".join(cells) + f" | {ratio:.2f} |")
+    section = "\n".join(lines)
+    print()
+    print(section)
+    if not args.no_doc:
+        write_doc(section)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""Run a grid of training runs (agents x envs x seeds) and report them under docs/results/.
+
+Runs one ``recipes/train.py`` process after another; a finished run (its summary.json
+covers the budget) is skipped and a stopped one resumes from its checkpoint, so the study
+can be stopped and restarted at will.
+
+    .venv/bin/python recipes/study.py run --envs Unlock RedBlueDoors-6x6 \\
+        --agents elsllm ppo lstm_ppo helm --seeds 0 1 2 --total-frames 300000 \\
+        --root runs/minigrid_300k -- "env_options={obs_mode: symbolic}"
+    .venv/bin/python recipes/study.py report --root runs/minigrid_300k --out docs/results/minigrid_300k
+
+``report`` copies each run's metrics.csv, summary.json and config.json, draws one curve
+PNG per env (mean and min-max band over seeds) and writes a table of the final-window
+figures (mean ± std over seeds) to README.md in the output folder.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shutil
+import statistics
+import subprocess
+import sys
+from collections import defaultdict
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _run_dir(root: pathlib.Path, agent: str, env: str, seed: int) -> pathlib.Path:
+    return root / f"{agent}_{env.replace('/', '-').replace(':', '-')}_s{seed}"
+
+
+def run(args) -> int:
+    root = pathlib.Path(args.root)
+    for env in args.envs:
+        for seed in args.seeds:
+            for agent in args.agents:
+                run_dir = _run_dir(root, agent, env, seed)
+                summary = run_dir / "summary.json"
+                if summary.is_file() and json.loads(summary.read_text()).get("frames", 0) >= args.total_frames:
+                    print(f"[study] done already: {run_dir}", flush=True)
+                    continue
+                where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
+                cmd = [
+                    sys.executable, str(ROOT / "recipes" / "train.py"), f"agent={agent}", f"env={env}", f"seed={seed}",
+                    f"total_frames={args.total_frames}", where, "progress=false", *args.overrides,
+                ]
+                print("[study] " + " ".join(cmd), flush=True)
+                code = subprocess.call(cmd, cwd=ROOT)
+                if code:
+                    print(f"[study] {run_dir} failed with exit code {code}", flush=True)
+                    return code
+    return 0
+
+
+def report(args) -> int:
+    sys.path.insert(0, str(ROOT))
+    from elsllm_rl.evaluation import plot_runs
+
+    root, out = pathlib.Path(args.root), pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    by_env: dict[str, list[pathlib.Path]] = defaultdict(list)
+    finals: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    command = None
+    for summary_path in sorted(root.glob("*/summary.json")):
+        run_dir = summary_path.parent
+        summary = json.loads(summary_path.read_text())
+        dest = out / run_dir.name
+        dest.mkdir(exist_ok=True)
+        for name in ("metrics.csv", "summary.json", "config.json"):
+            if (run_dir / name).is_file():
+                shutil.copy(run_dir / name, dest / name)
+        by_env[summary["env"]].append(dest)
+        finals[(summary["env"], summary["agent"])].append(summary)
+        if command is None and (run_dir / "config.json").is_file():
+            cfg = json.loads((run_dir / "config.json").read_text())
+            command = cfg
+    lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
+             "frames of each run; mean ± std over seeds.", ""]
+    lines += ["| env | agent | seeds | frames | final return | final episode length | final success rate |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+
+    def fmt(values):
+        values = [v for v in values if v == v]
+        if not values:
+            return "n/a"
+        if len(values) == 1:
+            return f"{values[0]:.3f}"
+        return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
+
+    for (env, agent), runs in sorted(finals.items()):
+        lines.append(
+            f"| {env} | {agent} | {len(runs)} | {min(r['frames'] for r in runs)} | "
+            f"{fmt([r['final_return'] for r in runs])} | {fmt([r['final_episode_length'] for r in runs])} | "
+            f"{fmt([r['final_success_rate'] for r in runs])} |"
+        )
+    lines.append("")
+    for env, dirs in sorted(by_env.items()):
+        png = out / f"curves_{env.replace('/', '-').replace(':', '-')}.png"
+        plot_runs(dirs, png, title=env)
+        lines.append(f"![{env}]({png.name})")
+    if command is not None:
+        keys = ("env_options", "num_envs", "rollout_len", "lr", "ent_coef", "lm", "beta", "window")
+        lines += ["", "Configuration (shared keys): " + ", ".join(f"`{k}={command.get(k)}`" for k in keys)]
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {out / 'README.md'}")
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_run = sub.add_parser("run", help="run the grid")
+    p_run.add_argument("--envs", nargs="+", required=True)
+    p_run.add_argument("--agents", nargs="+", default=["elsllm", "ppo", "lstm_ppo", "helm"])
+    p_run.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p_run.add_argument("--total-frames", type=int, required=True)
+    p_run.add_argument("--root", required=True)
+    p_run.add_argument("overrides", nargs="*", help="extra key=value overrides for train.py (after --)")
+    p_rep = sub.add_parser("report", help="copy results and write the table and curves")
+    p_rep.add_argument("--root", required=True)
+    p_rep.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    return run(args) if args.command == "run" else report(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,26 @@
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import torch
+from torchrl.collectors import Collector
+from torchrl.modules import set_recurrent_mode
+
+from elsllm_rl.agents import get_agent
+from elsllm_rl.training import load_config, make_training_env
+
+
+def test_recurrent_mode_replays_what_collection_computed():
+    """Logits recomputed over whole sequences (is_init resets inside) equal the step-by-step ones."""
+    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16"])
+    env = make_training_env(cfg, 3, 0)
+    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
+    collector = Collector(env, net.actor, frames_per_batch=3 * 40, total_frames=3 * 40)
+    data = next(iter(collector))
+    collector.shutdown()
+    assert data["is_init"][:, 1:].any(), "needs episode starts inside the sequences"
+    replay = data.select(*[k for k in data.keys() if k in ("observation", "is_init", "recurrent_state_h", "recurrent_state_c")]).clone()
+    replay.set("recurrent_state_h", data["recurrent_state_h"].clone())
+    with torch.no_grad(), set_recurrent_mode(True):
+        out = net.actor(replay)
+    torch.testing.assert_close(out["logits"], data["logits"], atol=1e-5, rtol=1e-5)

@@ -1,0 +1,129 @@
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import torch
+
+from elsllm_rl.modules import load_hf_model
+from elsllm_rl.training import ConfigMismatchError, load_config, train
+
+TINY = [
+    "env=DoorKey-5x5",
+    "env_options={obs_mode: symbolic}",
+    "lm=tiny",
+    "window=16",
+    "num_envs=4",
+    "rollout_len=16",
+    "minibatches=2",
+    "epochs=2",
+    "features=32",
+    "lstm_hidden=32",
+    "progress=false",
+    "checkpoint_every=1",
+]
+
+
+def _cfg(tmp_path, *extra):
+    return load_config([*TINY, f"run_dir={tmp_path / 'run'}", *extra])
+
+
+def _rows(run_dir):
+    with open(run_dir / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("agent", ["elsllm", "ppo", "lstm_ppo", "helm"])
+def test_every_agent_trains_a_few_hundred_frames(tmp_path, agent):
+    cfg = _cfg(tmp_path, f"agent={agent}", "total_frames=192")
+    summary = train(cfg)
+    run = tmp_path / "run"
+    rows = _rows(run)
+    assert [int(r["frames"]) for r in rows] == [64, 128, 192]
+    for col in ("frames", "fps", "episode_return", "episode_length", "success_rate", "loss_objective", "entropy", "lr"):
+        assert col in rows[0]
+    assert all(float(r["fps"]) > 0 for r in rows)
+    assert all(torch.isfinite(torch.tensor(float(r["loss_critic"]))) for r in rows)
+    saved = json.loads((run / "summary.json").read_text())
+    for key in ("agent", "env", "seed", "frames", "final_return", "final_episode_length", "final_success_rate"):
+        assert key in saved
+    assert saved["agent"] == agent and saved["frames"] == 192 == summary["frames"]
+    assert (run / "checkpoint.pt").is_file() and (run / "curves.png").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["elsllm", "lstm_ppo"])
+def test_multisync_collector_training(tmp_path, agent):
+    summary = train(_cfg(tmp_path, f"agent={agent}", "num_workers=2", "total_frames=128"))
+    assert summary["frames"] == 128
+    assert len(_rows(tmp_path / "run")) == 2
+
+
+def test_training_changes_the_policy_but_not_the_frozen_lm(tmp_path):
+    lm = load_hf_model("tiny", 0)
+    before = {k: v.clone() for k, v in lm.state_dict().items()}
+    cfg = _cfg(tmp_path, "agent=elsllm", "total_frames=128")
+    train(cfg)
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert not any(k.startswith("hf_model") or "embeddings" in k for k in state["policy"])
+    after = lm.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert not lm.training
+
+
+def test_resume_continues_frames_and_optimiser(tmp_path):
+    cfg = _cfg(tmp_path, "agent=ppo", "total_frames=128")
+    train(cfg)
+    first = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert first["frames"] == 128 and first["iteration"] == 2
+    resumed = load_config([*TINY, "agent=ppo", "total_frames=256", f"resume={tmp_path / 'run'}"])
+    summary = train(resumed)
+    assert summary["frames"] == 256
+    second = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert second["iteration"] == 4
+    # the optimiser carried on: Adam's step count went on from the first run's
+    steps_first = next(iter(first["optimizer"]["state"].values()))["step"]
+    steps_second = next(iter(second["optimizer"]["state"].values()))["step"]
+    assert steps_second == 2 * steps_first
+    assert [int(r["frames"]) for r in _rows(tmp_path / "run")] == [64, 128, 192, 256]
+
+
+def test_resume_keeps_only_checkpointed_rows(tmp_path):
+    cfg = _cfg(tmp_path, "agent=ppo", "total_frames=192", "checkpoint_every=2")
+    train(cfg)  # checkpoints at iteration 2 and at the end (3)
+    run = tmp_path / "run"
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    ckpt["iteration"], ckpt["frames"] = 2, 128  # as if killed after iteration 3 before its checkpoint
+    torch.save(ckpt, run / "checkpoint.pt")
+    train(load_config([*TINY, "agent=ppo", "total_frames=192", "checkpoint_every=2", f"resume={run}"]))
+    assert [int(r["frames"]) for r in _rows(run)] == [64, 128, 192]
+
+
+def test_mismatched_checkpoint_is_refused(tmp_path):
+    train(_cfg(tmp_path, "agent=ppo", "total_frames=64"))
+    other = load_config([*TINY, "agent=ppo", "lr=0.001", "total_frames=128", f"resume={tmp_path / 'run'}"])
+    with pytest.raises(ConfigMismatchError, match="lr"):
+        train(other)
+    with pytest.raises(FileExistsError, match="resume="):
+        train(_cfg(tmp_path, "agent=ppo", "total_frames=64"))
+
+
+def test_bad_config_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown config key 'lrr'"):
+        load_config(["lrr=0.1"])
+    with pytest.raises(ValueError, match="unknown agent 'sac'"):
+        load_config(["agent=sac"])
+    with pytest.raises(ValueError, match="unknown env id"):
+        load_config(["env=Pong"])
+    with pytest.raises(ValueError, match="num_envs"):
+        load_config(["num_envs=0"])
+    with pytest.raises(ValueError, match="not key=value"):
+        load_config(["agent"])
+
+
+def test_task_defaults_and_overrides():
+    cfg = load_config(["env=Unlock"])
+    assert (cfg["lr"], cfg["ent_coef"], cfg["rollout_len"]) == (3e-4, 0.01, 64)
+    cfg = load_config(["env=MiniGrid-RedBlueDoors-6x6-v0", "rollout_len=16"])
+    assert cfg["ent_coef_final"] == 0.0 and cfg["rollout_len"] == 16
