@@ -17,19 +17,17 @@ Usage: .venv/bin/python bench/belief_throughput.py [--envs 16 64] [--windows 64 
 from __future__ import annotations
 
 import argparse
-import pathlib
 import platform
 import time
 
 import torch
 from tensordict import TensorDict
 
+from _doc import write_section
+
 from elsllm_rl.envs import make_env
 from elsllm_rl.modules import FrozenLanguageModel, IncrementalTransformer, make_kebse
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "benchmarks.md"
-START, END = "<!-- belief_throughput:start -->", "<!-- belief_throughput:end -->"
 
 
 def collect_tokens(num_envs: int, steps: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -98,18 +96,6 @@ def flops_per_env_step(lm: FrozenLanguageModel, token_dim: int, vocab: int, wind
     scores = 2 * vocab * (token_dim if folded else d) + (0 if folded else 2 * d * token_dim)
     mix = 2 * vocab * d
     return lm_flops + reencode + scores + mix
-
-
-def write_doc(section: str) -> None:
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n\nNumbers written by the scripts under `bench/`.\n"
-    block = f"{START}\n{section}\n{END}"
-    if START in text and END in text:
-        head, rest = text.split(START, 1)
-        text = head + block + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(text)
 
 
 def main() -> None:
@@ -198,7 +184,7 @@ def main() -> None:
     print()
     print(section)
     if not args.no_doc:
-        write_doc(section)
+        write_section("belief_throughput", section)
     r128 = next((r for r in rows if r["window"] == 128 and r["envs"] == 64), rows[-1])
     best = max(r128["inc"], r128["cached"])
     ratio = r128["ratio_cached"] if r128["cached"] >= r128["inc"] else r128["ratio"]

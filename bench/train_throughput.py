@@ -11,14 +11,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import pathlib
 import tempfile
+
+from _doc import write_section
 
 from elsllm_rl.training import load_config, train
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "benchmarks.md"
-START, END = "<!-- train_throughput:start -->", "<!-- train_throughput:end -->"
 AGENTS = ("ppo", "elsllm", "helm", "lstm_ppo")
 
 
@@ -36,17 +34,6 @@ def measure(agent: str, obs_mode: str, workers: int, iterations: int, warmup: in
             rows = list(csv.DictReader(f))[warmup:]
         time = sum(float(r["time_collect"]) + float(r["time_update"]) for r in rows)
         return sum(16 * 32 for _ in rows) / time
-
-
-def write_doc(section: str) -> None:
-    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    block = f"{START}\n{section}\n{END}"
-    if START in text and END in text:
-        head, rest = text.split(START, 1)
-        text = head + block + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    DOC.write_text(text)
 
 
 def main() -> None:
@@ -82,7 +69,7 @@ def main() -> None:
     print()
     print(section)
     if not args.no_doc:
-        write_doc(section)
+        write_section("train_throughput", section)
 
 
 if __name__ == "__main__":

@@ -132,7 +132,7 @@ class ActionObservationToken(Transform):
                 value = getattr(space, name, None)
                 if value is None:
                     raise ValueError(
-                        f"ActionObservationToken: the observation spec has no bounds; pass obs_low and obs_high"
+                        "ActionObservationToken: the observation spec has no bounds; pass obs_low and obs_high"
                     )
                 value = value.to(torch.float32)
                 # spec bounds carry the batch dims: take env 0's

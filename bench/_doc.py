@@ -1,0 +1,20 @@
+"""Writing a benchmark's section of docs/benchmarks.md, between its markers."""
+from __future__ import annotations
+
+import pathlib
+
+DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
+
+
+def write_section(name: str, section: str) -> None:
+    """Replaces the text between ``<!-- name:start -->`` and ``<!-- name:end -->`` (appends
+    the block when the markers are not there yet)."""
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
+    block = f"{start}\n{section}\n{end}"
+    if start in text and end in text:
+        head, rest = text.split(start, 1)
+        text = head + block + rest.split(end, 1)[1]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    DOC.write_text(text)
