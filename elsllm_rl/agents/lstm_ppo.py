@@ -19,4 +19,4 @@ def env_transforms(cfg) -> list[Transform]:
 
 
 def build(env: EnvBase, cfg) -> ActorCritic:
-    return build_actor_critic(env, features=cfg.features, memory=_lstm(cfg), memory_out_key="memory")
+    return build_actor_critic(env, features=cfg.features, memory=_lstm(cfg), memory_out_key="memory", encoder_kind=cfg.encoder)

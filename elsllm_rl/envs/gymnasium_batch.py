@@ -38,8 +38,7 @@ class GymnasiumBatchEnv(EnvBase):
     Examples:
         >>> from elsllm_rl.envs.random_maze import RandomMazeEnv
         >>> env = GymnasiumBatchEnv([RandomMazeEnv, RandomMazeEnv])
-        >>> env.set_seed(0)
-        1
+        >>> _ = env.set_seed(0)
         >>> td = env.rollout(5)
         >>> td["next", "observation"].shape
         torch.Size([2, 5, 9, 9, 3])

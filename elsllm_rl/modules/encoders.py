@@ -4,9 +4,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-__all__ = ["ObservationEncoder", "ImpalaCNN", "encoder_kind_for"]
+__all__ = ["ObservationEncoder", "ImpalaCNN", "VisionTransformer", "encoder_kind_for"]
 
-_KINDS = ("minigrid_symbolic", "grid_rgb", "minigrid_rgb", "impala")
+_KINDS = ("minigrid_symbolic", "grid_rgb", "minigrid_rgb", "impala", "vit")
 
 
 def encoder_kind_for(obs_shape: tuple[int, ...]) -> str:
@@ -59,6 +59,35 @@ class ImpalaCNN(nn.Module):
         return self.net(x)
 
 
+class VisionTransformer(nn.Module):
+    """A small ViT: non-overlapping patches, learned positions, a CLS token, pre-LN encoder.
+
+    Args:
+        chw: input shape ``(C, H, W)``.
+        patch: patch side (defaults: 1 for sides under 16, else 8, so 56x56 gives 49 patches).
+        dim: token width. depth: encoder layers. heads: attention heads.
+    """
+
+    def __init__(self, chw, patch: int | None = None, dim: int = 64, depth: int = 2, heads: int = 4):
+        super().__init__()
+        c, h, w = chw
+        patch = patch or (1 if min(h, w) < 16 else 8)
+        if h % patch or w % patch:
+            raise ValueError(f"ViT patch {patch} does not divide the observation {h}x{w}")
+        self.embed = nn.Conv2d(c, dim, patch, stride=patch)
+        n = (h // patch) * (w // patch)
+        self.cls = nn.Parameter(torch.zeros(1, 1, dim))
+        self.pos = nn.Parameter(torch.randn(1, n + 1, dim) * 0.02)
+        layer = nn.TransformerEncoderLayer(dim, heads, 4 * dim, dropout=0.0, batch_first=True, norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, depth)
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, x):
+        tokens = self.embed(x).flatten(2).transpose(1, 2)
+        tokens = torch.cat([self.cls.expand(x.shape[0], -1, -1), tokens], 1) + self.pos
+        return self.norm(self.encoder(tokens)[:, 0])
+
+
 class ObservationEncoder(nn.Module):
     """Scales a ``uint8`` observation to [0, 1] by its spec bounds and encodes it.
 
@@ -68,8 +97,9 @@ class ObservationEncoder(nn.Module):
         obs_low: lower bound per value (broadcastable to ``obs_shape``), e.g. the spec's.
         obs_high: upper bound per value; the symbolic MiniGrid grid uses its true ranges.
         features: output width.
-        kind: ``"auto"`` (by shape, see :func:`encoder_kind_for`), ``"minigrid_symbolic"``,
-            ``"grid_rgb"``, ``"minigrid_rgb"`` or ``"impala"``.
+        kind: ``"auto"`` (a CNN chosen by shape, see :func:`encoder_kind_for`),
+            ``"minigrid_symbolic"``, ``"grid_rgb"``, ``"minigrid_rgb"``, ``"impala"`` or
+            ``"vit"`` (:class:`VisionTransformer`).
 
     Examples:
         >>> import torch
@@ -86,7 +116,7 @@ class ObservationEncoder(nn.Module):
             raise ValueError(f"encoder kind must be 'auto' or one of {_KINDS}, got {kind!r}")
         self.kind = kind
         self.obs_shape = obs_shape
-        self.channels_last = kind != "impala"
+        self.channels_last = obs_shape[0] != 3 or obs_shape[-1] == 3
         low = torch.as_tensor(obs_low, dtype=torch.float32).expand(obs_shape).clone()
         span = (torch.as_tensor(obs_high, dtype=torch.float32).expand(obs_shape) - low).clamp_min(1e-8)
         self.register_buffer("_low", low)
@@ -107,8 +137,10 @@ class ObservationEncoder(nn.Module):
                 nn.Conv2d(c, 32, 8, stride=4), nn.ReLU(), nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
                 nn.Conv2d(64, 64, 3), nn.ReLU(), nn.Flatten(),
             )
-        else:
+        elif kind == "impala":
             trunk = ImpalaCNN(c)
+        else:
+            trunk = VisionTransformer(self._chw(obs_shape))
         with torch.no_grad():
             flat = trunk(torch.zeros(1, *self._chw(obs_shape))).shape[-1]
         self.trunk = trunk

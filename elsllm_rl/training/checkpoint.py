@@ -9,7 +9,7 @@ import random
 import numpy as np
 import torch
 
-from elsllm_rl.training.config import config_fingerprint
+from elsllm_rl.training.config import config_fingerprint, default_config
 
 __all__ = ["CHECKPOINT_NAME", "ConfigMismatchError", "load_checkpoint", "save_checkpoint"]
 
@@ -56,6 +56,11 @@ def load_checkpoint(run_dir: pathlib.Path, cfg: dict) -> dict:
         raise FileNotFoundError(f"resume={str(run_dir)!r}: no {CHECKPOINT_NAME} there")
     state = torch.load(path, weights_only=False)
     saved, now = config_fingerprint(state["config"]), config_fingerprint(cfg)
+    # A key the checkpoint predates matches when the run keeps its default value.
+    defaults = default_config()
+    for key in set(now) - set(saved):
+        if key in defaults:
+            saved[key] = defaults[key]
     diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
     if diff:
         details = ", ".join(f"{k}: checkpoint {saved.get(k)!r} vs now {now.get(k)!r}" for k in diff)

@@ -8,7 +8,7 @@ import yaml
 
 from elsllm_rl.envs.factory import resolve_env_id
 
-__all__ = ["DEFAULT_CONFIG_DIR", "load_config", "config_fingerprint", "RUN_ONLY_KEYS"]
+__all__ = ["DEFAULT_CONFIG_DIR", "default_config", "load_config", "config_fingerprint", "RUN_ONLY_KEYS"]
 
 DEFAULT_CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "recipes" / "configs"
 
@@ -17,6 +17,12 @@ DEFAULT_CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "recipes" / "
 RUN_ONLY_KEYS = frozenset(
     {"total_frames", "run_dir", "resume", "checkpoint_every", "loggers", "progress", "threads", "num_workers"}
 )
+
+
+def default_config(config_dir: str | pathlib.Path | None = None) -> dict:
+    """The values of ``train.yaml``, before per-task defaults and overrides."""
+    config_dir = pathlib.Path(config_dir) if config_dir is not None else DEFAULT_CONFIG_DIR
+    return yaml.safe_load((config_dir / "train.yaml").read_text())
 
 
 def _parse_value(text: str):
@@ -39,7 +45,7 @@ def load_config(
         ('ppo', 64, 0.0003)
     """
     config_dir = pathlib.Path(config_dir) if config_dir is not None else DEFAULT_CONFIG_DIR
-    cfg = dict(base) if base is not None else yaml.safe_load((config_dir / "train.yaml").read_text())
+    cfg = dict(base) if base is not None else default_config(config_dir)
     tasks = yaml.safe_load((config_dir / "tasks.yaml").read_text()) or {}
     parsed: dict = {}
     for item in overrides:

@@ -30,7 +30,8 @@ vf_coef: 0.5
 max_grad_norm: 0.5
 
 # --- networks
-features: 256            # CNN output width
+encoder: auto            # auto: a CNN chosen by the observation shape (IMPALA for Procgen) | vit
+features: 256            # encoder output width
 lstm_hidden: 256         # lstm_ppo
 
 # --- the frozen belief (elsllm, helm)

@@ -127,3 +127,20 @@ def test_task_defaults_and_overrides():
     assert (cfg["lr"], cfg["ent_coef"], cfg["rollout_len"]) == (3e-4, 0.01, 64)
     cfg = load_config(["env=MiniGrid-RedBlueDoors-6x6-v0", "rollout_len=16"])
     assert cfg["ent_coef_final"] == 0.0 and cfg["rollout_len"] == 16
+
+
+def test_vit_encoder_option(tmp_path):
+    summary = train(_cfg(tmp_path, "agent=ppo", "encoder=vit", "total_frames=64"))
+    assert summary["frames"] == 64
+
+
+def test_checkpoint_from_before_a_new_key_resumes_at_its_default(tmp_path):
+    train(_cfg(tmp_path, "agent=ppo", "total_frames=64"))
+    path = tmp_path / "run" / "checkpoint.pt"
+    state = torch.load(path, weights_only=False)
+    del state["config"]["encoder"]  # as written by a version without the key
+    torch.save(state, path)
+    summary = train(load_config([*TINY, "agent=ppo", "total_frames=128", f"resume={tmp_path / 'run'}"]))
+    assert summary["frames"] == 128
+    with pytest.raises(ConfigMismatchError, match="encoder"):
+        train(load_config([*TINY, "agent=ppo", "encoder=vit", "total_frames=192", f"resume={tmp_path / 'run'}"]))

@@ -296,24 +296,6 @@ class IncrementalTransformer:
         self._run(recent, torch.zeros(len(rows), dtype=torch.long), rows)
         self.length[rows] = self.keep
 
-    @torch.no_grad()
-    def encode(self, e: torch.Tensor) -> torch.Tensor:
-        """A stateless causal pass over ``(N, T, d)`` embeddings at positions ``0..T-1``.
-
-        Uses scratch caches; the per-env state is untouched.
-        """
-        n, t, _ = e.shape
-        if t > self.window:
-            raise ValueError(f"{t} tokens exceed the window {self.window}")
-        saved = (self.keys, self.values)
-        shape = (n, self.heads, self.window, self.head_dim)
-        self.keys = [torch.zeros(shape) for _ in self._blocks]
-        self.values = [torch.zeros(shape) for _ in self._blocks]
-        try:
-            return self._run(e, torch.zeros(n, dtype=torch.long), None)
-        finally:
-            self.keys, self.values = saved
-
     @staticmethod
     def flops_per_token(weights: TransformerWeights, context: int, layers: int | None = None) -> float:
         """Multiply-adds x2 of one new token through the stack with ``context`` cached tokens."""
