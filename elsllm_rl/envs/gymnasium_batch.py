@@ -39,7 +39,7 @@ class GymnasiumBatchEnv(EnvBase):
         >>> from elsllm_rl.envs.random_maze import RandomMazeEnv
         >>> env = GymnasiumBatchEnv([RandomMazeEnv, RandomMazeEnv])
         >>> _ = env.set_seed(0)
-        >>> td = env.rollout(5)
+        >>> td = env.rollout(5, break_when_any_done=False)
         >>> td["next", "observation"].shape
         torch.Size([2, 5, 9, 9, 3])
     """
