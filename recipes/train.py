@@ -29,10 +29,14 @@ def main(argv: list[str]) -> int:
         return 2
     print("config: " + " ".join(f"{k}={v}" for k, v in sorted(cfg.items())), flush=True)
     summary = train(cfg)
-    print(
-        f"final ({summary['final_window']} frames window): return {summary['final_return']:.3f}, "
-        f"episode length {summary['final_episode_length']:.1f}, success {summary['final_success_rate']:.2f}"
-    )
+    if summary["final_episodes"]:
+        print(
+            f"final ({summary['final_window']} frames window, {summary['final_episodes']} episodes): "
+            f"return {summary['final_return']:.3f}, episode length {summary['final_episode_length']:.1f}, "
+            f"success {summary['final_success_rate']:.2f}"
+        )
+    else:
+        print(f"final: no episode ended in the last {summary['final_window']} frames")
     print(f"run directory: {summary['run_dir']}")
     if "curves" in summary:
         print(f"curves: {summary['curves']}")
