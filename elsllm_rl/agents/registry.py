@@ -4,7 +4,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from elsllm_rl.agents import elsllm, helm, lstm_ppo, ppo
+from elsllm_rl.agents import dtqn, elsllm, helm, lstm_ppo, ppo
 
 __all__ = ["AGENTS", "AgentSpec", "get_agent"]
 
@@ -24,6 +24,7 @@ AGENTS: dict[str, AgentSpec] = {
     "ppo": AgentSpec("ppo", ppo.env_transforms, ppo.build, "CNN, no memory"),
     "lstm_ppo": AgentSpec("lstm_ppo", lstm_ppo.env_transforms, lstm_ppo.build, "CNN + LSTM trained over sequences"),
     "helm": AgentSpec("helm", helm.env_transforms, helm.build, "CNN + frozen LM belief of o_t tokens, cosine retrieval"),
+    "dtqn": AgentSpec("dtqn", dtqn.env_transforms, dtqn.build, "transformer over the last K observations, Q-learning"),
 }
 
 

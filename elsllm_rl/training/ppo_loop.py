@@ -1,7 +1,6 @@
 """The PPO loop shared by every agent: TorchRL collector, GAE, ClipPPOLoss, minibatch epochs."""
 from __future__ import annotations
 
-import csv
 import functools
 import logging
 import math
@@ -24,18 +23,19 @@ from elsllm_rl.agents import get_agent
 from elsllm_rl.envs import make_env
 from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
 from elsllm_rl.training.checkpoint import load_checkpoint, save_checkpoint, set_rng_states, write_json
+from elsllm_rl.training.run_files import (
+    METRIC_COLUMNS,
+    MetricsWriter,
+    default_run_dir,
+    extra_loggers,
+    log_row,
+    mean_or_nan,
+    write_summary,
+)
 
 __all__ = ["METRIC_COLUMNS", "make_training_env", "train"]
 
 logger = logging.getLogger(__name__)
-
-#: the columns of metrics.csv, in order
-METRIC_COLUMNS = (
-    "iteration", "frames", "fps", "episode_return", "episode_length", "success_rate", "episodes",
-    "loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction",
-    "lr", "ent_coef", "time_collect", "time_update",
-)
-
 
 def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
     """The env an agent trains on: ``make_env`` plus the agent's env transforms (the frozen
@@ -47,61 +47,24 @@ def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
     return env
 
 
-def _default_run_dir(cfg: dict) -> pathlib.Path:
-    env = str(cfg["env"]).replace("/", "-").replace(":", "-")
-    return pathlib.Path("runs") / f"{cfg['agent']}_{env}_s{cfg['seed']}"
-
-
 def _linear(start: float, end: float | None, progress: float) -> float:
     return start if end is None else start + (end - start) * min(max(progress, 0.0), 1.0)
 
 
-def _mean(x: torch.Tensor) -> float:
-    return float(x.mean()) if x.numel() else float("nan")
-
-
-class _MetricsWriter:
-    def __init__(self, path: pathlib.Path, keep_until_iteration: int | None):
-        self.path = path
-        rows = []
-        if keep_until_iteration is not None and path.is_file():
-            # resuming: keep the rows the checkpoint covers, drop the ones after it
-            with path.open() as f:
-                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= keep_until_iteration]
-        self.file = path.open("w", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=METRIC_COLUMNS)
-        self.writer.writeheader()
-        for r in rows:
-            self.writer.writerow(r)
-        self.file.flush()
-
-    def write(self, row: dict) -> None:
-        self.writer.writerow({k: row.get(k, "") for k in METRIC_COLUMNS})
-        self.file.flush()
-
-    def close(self) -> None:
-        self.file.close()
-
-
-def _extra_loggers(cfg: dict, run_dir: pathlib.Path):
-    loggers = []
-    for name in cfg.get("loggers") or []:
-        from torchrl.record.loggers import get_logger
-
-        loggers.append(get_logger(name, logger_name=str(run_dir), experiment_name=run_dir.name))
-    return loggers
-
-
 def train(cfg: dict) -> dict:
-    """Trains ``cfg["agent"]`` on ``cfg["env"]`` with PPO; returns the summary.
+    """Trains ``cfg["agent"]`` on ``cfg["env"]`` with PPO (DTQN: its Q-learning loop); returns the summary.
 
     Writes into the run directory ``metrics.csv`` (one row per iteration),
     ``checkpoint.pt`` (every ``checkpoint_every`` iterations and at the end),
     ``config.json``, ``summary.json`` (the final-window figures) and ``curves.png``.
     ``cfg["resume"]`` names a run directory to continue from its checkpoint.
     """
+    if cfg["agent"] == "dtqn":
+        from elsllm_rl.training.dqn_loop import train_dtqn
+
+        return train_dtqn(cfg)
     resume = cfg.get("resume")
-    run_dir = pathlib.Path(resume or cfg.get("run_dir") or _default_run_dir(cfg))
+    run_dir = pathlib.Path(resume or cfg.get("run_dir") or default_run_dir(cfg))
     state = None
     if resume:
         state = load_checkpoint(run_dir, cfg)
@@ -175,8 +138,8 @@ def train(cfg: dict) -> dict:
             auto_register_policy_transforms=False,
             weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
         )
-    metrics = _MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
-    extra = _extra_loggers(cfg, run_dir)
+    metrics = MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
+    extra = extra_loggers(cfg, run_dir)
     minibatch = frames_per_batch // cfg["minibatches"]
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(), batch_size=minibatch
@@ -228,9 +191,9 @@ def train(cfg: dict) -> dict:
                 "iteration": iteration,
                 "frames": frames_done,
                 "fps": data.numel() / (collect_time + update_time),
-                "episode_return": _mean(done_eps["episode_return"]),
-                "episode_length": _mean(done_eps["episode_length"]),
-                "success_rate": _mean(done_eps["episode_success"]),
+                "episode_return": mean_or_nan(done_eps["episode_return"]),
+                "episode_length": mean_or_nan(done_eps["episode_length"]),
+                "success_rate": mean_or_nan(done_eps["episode_success"]),
                 "episodes": done_eps["episode_return"].numel(),
                 "lr": lr,
                 "ent_coef": ent,
@@ -239,10 +202,7 @@ def train(cfg: dict) -> dict:
                 **stats,
             }
             metrics.write(row)
-            for lg in extra:
-                for k, v in row.items():
-                    if isinstance(v, (int, float)) and not math.isnan(v):
-                        lg.log_scalar(k, v, step=frames_done)
+            log_row(extra, row, frames_done)
             if progress is not None:
                 progress.update(data.numel())
                 progress.set_postfix(fps=f"{row['fps']:.0f}", ret=f"{row['episode_return']:.2f}", succ=f"{row['success_rate']:.2f}")
@@ -258,23 +218,7 @@ def train(cfg: dict) -> dict:
         metrics.close()
         collector.shutdown()
 
-    summary = {
-        "agent": cfg["agent"],
-        "env": cfg["env"],
-        "seed": cfg["seed"],
-        "frames": frames_done,
-        "final_window": cfg["final_window"],
-        **episodes.final(frames_done, cfg["final_window"]),
-        "run_dir": str(run_dir),
-    }
-    write_json(run_dir / "summary.json", summary)
-    try:
-        from elsllm_rl.evaluation.plots import plot_runs
-
-        summary["curves"] = str(plot_runs([run_dir], run_dir / "curves.png", title=f"{cfg['agent']} on {cfg['env']}"))
-    except (ValueError, FileNotFoundError) as err:  # no rows yet
-        logger.warning("no curves: %s", err)
-    return summary
+    return write_summary(cfg, run_dir, frames_done, episodes)
 
 
 def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer) -> dict:

@@ -4,7 +4,7 @@
 # and the command line.
 
 # --- what to train
-agent: elsllm            # elsllm | ppo | lstm_ppo | helm
+agent: elsllm            # elsllm | ppo | lstm_ppo | helm | dtqn
 env: DoorKey-5x5         # any id make_env accepts (RandomMaze, DoorKey-5x5, ..., procgen:maze)
 env_options: {}          # passed to make_env, e.g. {obs_mode: symbolic}
 seed: 0
@@ -42,6 +42,25 @@ window: 128              # LM context bound in tokens
 jlp_scale: seed          # seed: variance (d_a+d_o)/d_emb | jl: 1/d_emb
 similarity: dot          # dot (the paper) | cosine
 kebse_seed: 0            # seed of the projection P
+
+# --- DTQN (agent=dtqn; defaults from its paper and code; num_envs and rollout_len set
+#     the frames collected between update rounds, gamma is shared)
+dtqn_context: 50         # K, observations in the transformer's context
+dtqn_layers: 2
+dtqn_heads: 8
+dtqn_dim: 128            # d_model (64 in the paper, 128 in its code)
+dtqn_obs_embed: 8        # per-feature embedding of integer grids
+dtqn_gating: residual    # residual | gru
+dtqn_lr: 3.0e-4          # Adam
+dtqn_batch: 32           # slices per update
+dtqn_buffer: 500000      # replay capacity in steps
+dtqn_target_update: 10000  # updates between hard target-network copies
+dtqn_eps_start: 1.0
+dtqn_eps_end: 0.1
+dtqn_eps_fraction: 0.1   # epsilon decays over this fraction of total_frames
+dtqn_prefill: 50000      # random steps before learning starts
+dtqn_updates_per_step: 1.0  # gradient updates per environment step
+dtqn_grad_clip: 1.0
 
 # --- run directory, logging, checkpoints
 run_dir: null            # default: runs/<agent>_<env>_s<seed>

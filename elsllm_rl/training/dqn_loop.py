@@ -1,0 +1,185 @@
+"""The DTQN loop: epsilon-greedy collection, a replay buffer of trajectory slices, Q-learning."""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import pathlib
+import time
+from types import SimpleNamespace
+
+import torch
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers.samplers import SliceSampler
+from torchrl.objectives import HardUpdate
+
+from elsllm_rl.agents.dtqn import build as build_dtqn
+from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
+from elsllm_rl.training.checkpoint import load_checkpoint, save_checkpoint, set_rng_states, write_json
+from elsllm_rl.training.dtqn_loss import DTQNLoss
+from elsllm_rl.training.run_files import MetricsWriter, default_run_dir, extra_loggers, log_row, mean_or_nan, write_summary
+
+__all__ = ["make_slice_buffer", "sample_slices", "slice_mask", "train_dtqn"]
+
+logger = logging.getLogger(__name__)
+
+#: what the replay buffer keeps of each step (the CatFrames context is rebuilt from slices)
+_STORED = ("observation", "action", "episode_step", ("collector", "traj_ids"),
+           ("next", "observation"), ("next", "reward"), ("next", "terminated"), ("next", "done"))
+
+
+def make_slice_buffer(capacity: int, context: int, batch_slices: int) -> ReplayBuffer:
+    """A buffer of single steps sampled as ``[batch_slices, context]`` slices.
+
+    TorchRL's :class:`~torchrl.data.SliceSampler` in fragmented mode rebuilds each
+    trajectory from its id (``("collector", "traj_ids")``) and step number
+    (``episode_step``), so steps of several envs may interleave in the storage and a slice
+    never crosses an episode boundary. Episodes shorter than the context give shorter
+    slices, padded at the end by repeating their last step (:func:`sample_slices` sets
+    ``("collector", "mask")`` on the real positions).
+    """
+    sampler = SliceSampler(
+        slice_len=context,
+        traj_key=("collector", "traj_ids"),
+        step_key="episode_step",
+        fragmented=True,
+        strict_length=False,
+        output_layout="batch_time",
+    )
+    return ReplayBuffer(storage=LazyTensorStorage(capacity), sampler=sampler, batch_size=batch_slices * context)
+
+
+def slice_mask(steps: torch.Tensor) -> torch.Tensor:
+    """Real positions of ``[B, T]`` slices: the sampler pads a short slice by repeating its
+    last step, so a position is real when its step number rises (or it is the first)."""
+    mask = torch.ones_like(steps, dtype=torch.bool)
+    mask[:, 1:] = steps[:, 1:] > steps[:, :-1]
+    return mask
+
+
+def sample_slices(buffer: ReplayBuffer):
+    """A ``[B, T]`` batch of slices with ``("collector", "mask")`` set."""
+    batch = buffer.sample()
+    if ("collector", "mask") not in batch.keys(True):
+        batch.set(("collector", "mask"), slice_mask(batch.get("episode_step")))
+    return batch
+
+
+def train_dtqn(cfg: dict) -> dict:
+    """Trains DTQN on ``cfg["env"]``; writes the same run files as the PPO agents.
+
+    Defaults follow DTQN's paper and code (``dtqn_*`` keys of train.yaml): context 50,
+    2 layers, 8 heads, d_model 128, Adam 3e-4, 32 slices a batch, a 500k-step buffer, a
+    hard target update every 10k updates, epsilon 1.0 -> 0.1 over the first 10% of the
+    frames, 50k random steps first, one update per environment step, gradient clip 1.0.
+    The replay buffer is not checkpointed: a resumed run refills it (without a second
+    random prefill).
+    """
+    from elsllm_rl.training.ppo_loop import make_training_env
+
+    resume = cfg.get("resume")
+    run_dir = pathlib.Path(resume or cfg.get("run_dir") or default_run_dir(cfg))
+    state = load_checkpoint(run_dir, cfg) if resume else None
+    if state is None and (run_dir / "checkpoint.pt").exists():
+        raise FileExistsError(f"{run_dir} already holds a run; pass resume={run_dir} to continue it or choose another run_dir")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json(run_dir / "config.json", cfg)
+    if cfg["num_workers"] != 1:
+        raise ValueError("dtqn updates once per environment step from one process: use num_workers=1")
+    torch.set_num_threads(int(cfg.get("threads") or os.cpu_count() or 1))
+    torch.manual_seed(cfg["seed"])
+
+    start_iteration = 0 if state is None else state["iteration"]
+    frames_done = 0 if state is None else state["frames"]
+    env = make_training_env(cfg, cfg["num_envs"], cfg["seed"] * 1000 + start_iteration)
+    agent = build_dtqn(env, SimpleNamespace(**cfg))
+    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"])
+    target_updater = HardUpdate(loss_module, value_network_update_interval=cfg["dtqn_target_update"])
+    optimizer = torch.optim.Adam(loss_module.value_network_params.values(True, True), lr=cfg["dtqn_lr"])
+    episodes = EpisodeLog()
+    if state is not None:
+        loss_module.load_state_dict(state["loss"])
+        optimizer.load_state_dict(state["optimizer"])
+        episodes.load_state_dict(state["episodes"])
+        agent.exploration.step(frames_done)
+        set_rng_states(state["rng"])
+    buffer = make_slice_buffer(cfg["dtqn_buffer"], cfg["dtqn_context"], cfg["dtqn_batch"])
+
+    frames_per_batch = cfg["num_envs"] * cfg["rollout_len"]
+    remaining = max(cfg["total_frames"] - frames_done, 0)
+    prefill = max(cfg["dtqn_prefill"] - frames_done, 0)
+    collector = Collector(
+        env, agent.policy, frames_per_batch=frames_per_batch, total_frames=remaining or frames_per_batch,
+        init_random_frames=prefill, auto_register_policy_transforms=False,
+    )
+    metrics = MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
+    extra = extra_loggers(cfg, run_dir)
+    progress = None
+    if cfg.get("progress", True):
+        from tqdm import tqdm
+
+        progress = tqdm(total=cfg["total_frames"], initial=frames_done, unit="frames", dynamic_ncols=True)
+    iteration = start_iteration
+    updates_done = 0 if state is None else state.get("updates", 0)
+
+    def checkpoint():
+        save_checkpoint(run_dir, {
+            "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(), "config": cfg,
+            "frames": frames_done, "iteration": iteration, "episodes": episodes.state_dict(), "updates": updates_done,
+        })
+
+    try:
+        t_collect = time.perf_counter()
+        for data in (collector if remaining > 0 else []):
+            t_update = time.perf_counter()
+            collect_time = t_update - t_collect
+            iteration += 1
+            frames_done += data.numel()
+            flat = data.reshape(-1)
+            flat.set("episode_step", flat.get("episode_length").reshape(-1))  # the slice sampler's step key
+            buffer.extend(flat.select(*_STORED))
+            agent.exploration.step(data.numel())
+            losses, q_means = [], []
+            if frames_done >= cfg["dtqn_prefill"]:
+                for _ in range(int(data.numel() * cfg["dtqn_updates_per_step"])):
+                    out = loss_module(sample_slices(buffer))
+                    optimizer.zero_grad(set_to_none=True)
+                    out["loss"].backward()
+                    torch.nn.utils.clip_grad_norm_(loss_module.value_network_params.values(True, True), cfg["dtqn_grad_clip"])
+                    optimizer.step()
+                    target_updater.step()
+                    updates_done += 1
+                    losses.append(float(out["loss"]))
+                    q_means.append(float(out["q_mean"]))
+            collector.update_policy_weights_()
+            update_time = time.perf_counter() - t_update
+            done_eps = finished_episodes(data)
+            episodes.add(frames_done, done_eps)
+            row = {
+                "iteration": iteration, "frames": frames_done, "fps": data.numel() / (collect_time + update_time),
+                "episode_return": mean_or_nan(done_eps["episode_return"]),
+                "episode_length": mean_or_nan(done_eps["episode_length"]),
+                "success_rate": mean_or_nan(done_eps["episode_success"]),
+                "episodes": done_eps["episode_return"].numel(),
+                "loss_objective": sum(losses) / len(losses) if losses else math.nan,
+                "q_mean": sum(q_means) / len(q_means) if q_means else math.nan,
+                "lr": cfg["dtqn_lr"], "epsilon": float(agent.exploration.eps),
+                "time_collect": collect_time, "time_update": update_time,
+            }
+            metrics.write(row)
+            log_row(extra, row, frames_done)
+            if progress is not None:
+                progress.update(data.numel())
+                progress.set_postfix(fps=f"{row['fps']:.0f}", ret=f"{row['episode_return']:.2f}", eps=f"{row['epsilon']:.2f}")
+            if iteration % cfg["checkpoint_every"] == 0:
+                checkpoint()
+            t_collect = time.perf_counter()
+        checkpoint()
+    finally:
+        if progress is not None:
+            progress.close()
+        metrics.close()
+        collector.shutdown()
+    return write_summary(cfg, run_dir, frames_done, episodes)
+

@@ -1,0 +1,92 @@
+"""What a run writes: its directory, metrics.csv, extra loggers and the summary."""
+from __future__ import annotations
+
+import csv
+import math
+import pathlib
+
+import torch
+
+from elsllm_rl.evaluation.episodes import EpisodeLog
+from elsllm_rl.training.checkpoint import write_json
+
+__all__ = ["METRIC_COLUMNS", "MetricsWriter", "default_run_dir", "extra_loggers", "log_row", "mean_or_nan", "write_summary"]
+
+#: the columns of metrics.csv, in order
+METRIC_COLUMNS = (
+    "iteration", "frames", "fps", "episode_return", "episode_length", "success_rate", "episodes",
+    "loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction",
+    "lr", "ent_coef", "epsilon", "q_mean", "time_collect", "time_update",
+)
+
+
+def default_run_dir(cfg: dict) -> pathlib.Path:
+    env = str(cfg["env"]).replace("/", "-").replace(":", "-")
+    return pathlib.Path("runs") / f"{cfg['agent']}_{env}_s{cfg['seed']}"
+
+
+def mean_or_nan(x: torch.Tensor) -> float:
+    return float(x.mean()) if x.numel() else float("nan")
+
+
+class MetricsWriter:
+    def __init__(self, path: pathlib.Path, keep_until_iteration: int | None):
+        self.path = path
+        rows = []
+        if keep_until_iteration is not None and path.is_file():
+            # resuming: keep the rows the checkpoint covers, drop the ones after it
+            with path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= keep_until_iteration]
+        self.file = path.open("w", newline="")
+        self.writer = csv.DictWriter(self.file, fieldnames=METRIC_COLUMNS)
+        self.writer.writeheader()
+        for r in rows:
+            self.writer.writerow(r)
+        self.file.flush()
+
+    def write(self, row: dict) -> None:
+        self.writer.writerow({k: row.get(k, "") for k in METRIC_COLUMNS})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def extra_loggers(cfg: dict, run_dir: pathlib.Path):
+    loggers = []
+    for name in cfg.get("loggers") or []:
+        from torchrl.record.loggers import get_logger
+
+        loggers.append(get_logger(name, logger_name=str(run_dir), experiment_name=run_dir.name))
+    return loggers
+
+
+def log_row(loggers, row: dict, frames: int) -> None:
+    """Sends the numeric entries of a metrics row to the extra loggers."""
+    for lg in loggers:
+        for k, v in row.items():
+            if isinstance(v, (int, float)) and not math.isnan(v):
+                lg.log_scalar(k, v, step=frames)
+
+
+def write_summary(cfg: dict, run_dir: pathlib.Path, frames: int, episodes: EpisodeLog) -> dict:
+    """summary.json (the final-window figures) and curves.png of a finished run."""
+    import logging
+
+    summary = {
+        "agent": cfg["agent"],
+        "env": cfg["env"],
+        "seed": cfg["seed"],
+        "frames": frames,
+        "final_window": cfg["final_window"],
+        **episodes.final(frames, cfg["final_window"]),
+        "run_dir": str(run_dir),
+    }
+    write_json(run_dir / "summary.json", summary)
+    try:
+        from elsllm_rl.evaluation.plots import plot_runs
+
+        summary["curves"] = str(plot_runs([run_dir], run_dir / "curves.png", title=f"{cfg['agent']} on {cfg['env']}"))
+    except (ValueError, FileNotFoundError) as err:  # no rows yet
+        logging.getLogger(__name__).warning("no curves: %s", err)
+    return summary

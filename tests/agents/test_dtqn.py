@@ -1,0 +1,119 @@
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import torch
+from torchrl.objectives import HardUpdate
+
+from elsllm_rl.agents import dtqn
+from elsllm_rl.envs import make_env
+from elsllm_rl.training import load_config, train
+from elsllm_rl.training.dqn_loop import make_slice_buffer, sample_slices
+from elsllm_rl.training.dtqn_loss import DTQNLoss
+
+SMALL = dict(dtqn_context=6, dtqn_dim=16, dtqn_layers=1, dtqn_heads=2, dtqn_obs_embed=2, dtqn_gating="residual",
+             dtqn_eps_start=1.0, dtqn_eps_end=0.1, dtqn_eps_fraction=0.1, total_frames=1000)
+
+
+def _env_and_agent(num_envs=3, **kw):
+    cfg = SimpleNamespace(**{**SMALL, **kw})
+    env = make_env("RandomMaze", num_envs=num_envs, seed=0)
+    for t in dtqn.env_transforms(cfg):
+        env.append_transform(t)
+    return env, dtqn.build(env, cfg), cfg
+
+
+def test_acting_context_is_the_episode_so_far():
+    env, agent, cfg = _env_and_agent()
+    data = env.rollout(20, agent.policy, break_when_any_done=False)
+    done = data["next", "done"].squeeze(-1)
+    assert done.any()
+    with torch.no_grad():
+        for i in range(3):
+            start = 0
+            for t in range(20):
+                frames = data["observation"][i, max(start, t - cfg.dtqn_context + 1) : t + 1][None]
+                q = agent.net(frames, torch.ones(frames.shape[:2], dtype=torch.bool))[0, -1]
+                torch.testing.assert_close(data["action_value"][i, t], q, atol=1e-5, rtol=1e-5)
+                if done[i, t]:
+                    start = t + 1
+
+
+def test_epsilon_schedule():
+    _, agent, _ = _env_and_agent()
+    eps = agent.exploration
+    assert float(eps.eps) == 1.0
+    eps.step(50)  # half of the 10% of 1000 frames
+    torch.testing.assert_close(float(eps.eps), 0.55, atol=1e-6, rtol=0)
+    eps.step(500)
+    assert abs(float(eps.eps) - 0.1) < 1e-6
+
+
+def test_target_network_is_copied_every_interval():
+    env, agent, _ = _env_and_agent()
+    loss = DTQNLoss(agent.sequence_q)
+    updater = HardUpdate(loss, value_network_update_interval=3)
+    pairs = [
+        (a, b)
+        for a, b in zip(loss.value_network_params.values(True, True), loss.target_value_network_params.values(True, True))
+        if a.requires_grad
+    ]
+    with torch.no_grad():
+        for a, _ in pairs:
+            a.add_(1.0)  # as an optimiser step would
+    updater.step()
+    updater.step()
+    assert not any(torch.equal(a, b) for a, b in pairs)
+    updater.step()
+    assert all(torch.equal(a, b) for a, b in pairs)
+
+
+def test_slices_never_cross_an_episode_start():
+    env, agent, cfg = _env_and_agent(num_envs=4)
+    from torchrl.collectors import Collector
+
+    collector = Collector(env, agent.policy, frames_per_batch=4 * 15, total_frames=4 * 15 * 3, auto_register_policy_transforms=False)
+    buffer = make_slice_buffer(10_000, cfg.dtqn_context, 64)
+    for data in collector:
+        flat = data.reshape(-1)
+        flat.set("episode_step", flat.get("episode_length").reshape(-1))
+        buffer.extend(flat)
+    collector.shutdown()
+    saw_short = False
+    for _ in range(5):
+        batch = sample_slices(buffer)
+        assert batch.shape == (64, cfg.dtqn_context)
+        mask = batch["collector", "mask"]
+        steps, traj = batch["episode_step"], batch["collector", "traj_ids"]
+        for b in range(64):
+            n = int(mask[b].sum())
+            assert mask[b, :n].all() and not mask[b, n:].any()  # real steps first
+            assert (traj[b, :n] == traj[b, 0]).all()  # one episode per slice
+            assert (steps[b, 1:n] - steps[b, : n - 1] == 1).all()  # consecutive steps
+            saw_short |= n < cfg.dtqn_context
+        # a step whose episode continues has its next observation at the next position
+        nxt_obs, obs = batch["next", "observation"][:, :-1], batch["observation"][:, 1:]
+        both = mask[:, 1:]
+        assert torch.equal(nxt_obs[both], obs[both])
+    assert saw_short, "short episodes must appear as short slices"
+
+
+def test_dtqn_trains_and_writes_the_run_files(tmp_path):
+    cfg = load_config([
+        "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
+        "total_frames=96", "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4",
+        "dtqn_target_update=10", f"run_dir={tmp_path / 'run'}", "progress=false",
+    ])
+    summary = train(cfg)
+    assert summary["frames"] == 96
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    last = dict(zip(header, rows[-1].split(",")))
+    assert float(last["loss_objective"]) >= 0 and float(last["epsilon"]) < 1.0
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["agent"] == "dtqn"
+    resumed = load_config([*[f"{k}" for k in [
+        "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
+        "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4", "dtqn_target_update=10",
+        "progress=false"]], "total_frames=128", f"resume={tmp_path / 'run'}"])
+    assert train(resumed)["frames"] == 128
