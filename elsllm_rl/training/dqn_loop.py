@@ -4,7 +4,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import pathlib
 import time
 from types import SimpleNamespace
 
@@ -16,9 +15,17 @@ from torchrl.objectives import HardUpdate
 
 from elsllm_rl.agents.dtqn import build as build_dtqn
 from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
-from elsllm_rl.training.checkpoint import load_checkpoint, save_checkpoint, set_rng_states, write_json
+from elsllm_rl.training.checkpoint import save_checkpoint, set_rng_states
 from elsllm_rl.training.dtqn_loss import DTQNLoss
-from elsllm_rl.training.run_files import MetricsWriter, default_run_dir, extra_loggers, log_row, mean_or_nan, write_summary
+from elsllm_rl.training.run_files import (
+    MetricsWriter,
+    Progress,
+    extra_loggers,
+    log_row,
+    mean_or_nan,
+    prepare_run_dir,
+    write_summary,
+)
 
 __all__ = ["make_slice_buffer", "sample_slices", "slice_mask", "train_dtqn"]
 
@@ -78,13 +85,7 @@ def train_dtqn(cfg: dict) -> dict:
     """
     from elsllm_rl.training.ppo_loop import make_training_env
 
-    resume = cfg.get("resume")
-    run_dir = pathlib.Path(resume or cfg.get("run_dir") or default_run_dir(cfg))
-    state = load_checkpoint(run_dir, cfg) if resume else None
-    if state is None and (run_dir / "checkpoint.pt").exists():
-        raise FileExistsError(f"{run_dir} already holds a run; pass resume={run_dir} to continue it or choose another run_dir")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_json(run_dir / "config.json", cfg)
+    run_dir, state = prepare_run_dir(cfg)
     if cfg["num_workers"] != 1:
         raise ValueError("dtqn updates once per environment step from one process: use num_workers=1")
     torch.set_num_threads(int(cfg.get("threads") or os.cpu_count() or 1))
@@ -115,11 +116,7 @@ def train_dtqn(cfg: dict) -> dict:
     )
     metrics = MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
     extra = extra_loggers(cfg, run_dir)
-    progress = None
-    if cfg.get("progress", True):
-        from tqdm import tqdm
-
-        progress = tqdm(total=cfg["total_frames"], initial=frames_done, unit="frames", dynamic_ncols=True)
+    progress = Progress(cfg, frames_done, {"ret": "episode_return", "eps": "epsilon"})
     iteration = start_iteration
     updates_done = 0 if state is None else state.get("updates", 0)
 
@@ -169,16 +166,13 @@ def train_dtqn(cfg: dict) -> dict:
             }
             metrics.write(row)
             log_row(extra, row, frames_done)
-            if progress is not None:
-                progress.update(data.numel())
-                progress.set_postfix(fps=f"{row['fps']:.0f}", ret=f"{row['episode_return']:.2f}", eps=f"{row['epsilon']:.2f}")
+            progress.update(row, data.numel())
             if iteration % cfg["checkpoint_every"] == 0:
                 checkpoint()
             t_collect = time.perf_counter()
         checkpoint()
     finally:
-        if progress is not None:
-            progress.close()
+        progress.close()
         metrics.close()
         collector.shutdown()
     return write_summary(cfg, run_dir, frames_done, episodes)

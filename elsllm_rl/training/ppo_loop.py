@@ -3,9 +3,7 @@ from __future__ import annotations
 
 import functools
 import logging
-import math
 import os
-import pathlib
 import time
 from types import SimpleNamespace
 
@@ -22,14 +20,15 @@ from torchrl.objectives.value import GAE
 from elsllm_rl.agents import get_agent
 from elsllm_rl.envs import make_env
 from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
-from elsllm_rl.training.checkpoint import load_checkpoint, save_checkpoint, set_rng_states, write_json
+from elsllm_rl.training.checkpoint import save_checkpoint, set_rng_states
 from elsllm_rl.training.run_files import (
     METRIC_COLUMNS,
     MetricsWriter,
-    default_run_dir,
+    Progress,
     extra_loggers,
     log_row,
     mean_or_nan,
+    prepare_run_dir,
     write_summary,
 )
 
@@ -63,17 +62,7 @@ def train(cfg: dict) -> dict:
         from elsllm_rl.training.dqn_loop import train_dtqn
 
         return train_dtqn(cfg)
-    resume = cfg.get("resume")
-    run_dir = pathlib.Path(resume or cfg.get("run_dir") or default_run_dir(cfg))
-    state = None
-    if resume:
-        state = load_checkpoint(run_dir, cfg)
-    elif (run_dir / "checkpoint.pt").exists():
-        raise FileExistsError(
-            f"{run_dir} already holds a run; pass resume={run_dir} to continue it or choose another run_dir"
-        )
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_json(run_dir / "config.json", cfg)
+    run_dir, state = prepare_run_dir(cfg)
 
     workers = int(cfg["num_workers"])
     # the main process gets the cores the workers leave (it runs the updates)
@@ -113,7 +102,6 @@ def train(cfg: dict) -> dict:
         logger.info("resumed %s at %d frames (iteration %d)", run_dir, frames_done, start_iteration)
 
     remaining = max(cfg["total_frames"] - frames_done, 0)
-    total_iterations = math.ceil(cfg["total_frames"] / frames_per_batch)
     if workers == 1:
         collector = Collector(
             env,
@@ -145,12 +133,7 @@ def train(cfg: dict) -> dict:
         storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(), batch_size=minibatch
     )
 
-    progress = None
-    if cfg.get("progress", True):
-        from tqdm import tqdm
-
-        progress = tqdm(total=cfg["total_frames"], initial=frames_done, unit="frames", dynamic_ncols=True)
-
+    progress = Progress(cfg, frames_done, {"ret": "episode_return", "succ": "success_rate"})
     iteration = start_iteration
 
     def checkpoint():
@@ -203,18 +186,13 @@ def train(cfg: dict) -> dict:
             }
             metrics.write(row)
             log_row(extra, row, frames_done)
-            if progress is not None:
-                progress.update(data.numel())
-                progress.set_postfix(fps=f"{row['fps']:.0f}", ret=f"{row['episode_return']:.2f}", succ=f"{row['success_rate']:.2f}")
-            else:
-                logger.info("iter %d/%d frames %d fps %.0f return %.3f", iteration, total_iterations, frames_done, row["fps"], row["episode_return"])
+            progress.update(row, data.numel())
             if iteration % cfg["checkpoint_every"] == 0:
                 checkpoint()
             t_collect = time.perf_counter()
         checkpoint()
     finally:
-        if progress is not None:
-            progress.close()
+        progress.close()
         metrics.close()
         collector.shutdown()
 

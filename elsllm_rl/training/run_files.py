@@ -8,9 +8,12 @@ import pathlib
 import torch
 
 from elsllm_rl.evaluation.episodes import EpisodeLog
-from elsllm_rl.training.checkpoint import write_json
+from elsllm_rl.training.checkpoint import load_checkpoint, write_json
 
-__all__ = ["METRIC_COLUMNS", "MetricsWriter", "default_run_dir", "extra_loggers", "log_row", "mean_or_nan", "write_summary"]
+__all__ = [
+    "METRIC_COLUMNS", "MetricsWriter", "Progress", "default_run_dir", "extra_loggers", "log_row", "mean_or_nan",
+    "prepare_run_dir", "write_summary",
+]
 
 #: the columns of metrics.csv, in order
 METRIC_COLUMNS = (
@@ -90,3 +93,50 @@ def write_summary(cfg: dict, run_dir: pathlib.Path, frames: int, episodes: Episo
     except (ValueError, FileNotFoundError) as err:  # no rows yet
         logging.getLogger(__name__).warning("no curves: %s", err)
     return summary
+
+
+def prepare_run_dir(cfg: dict) -> tuple[pathlib.Path, dict | None]:
+    """The run directory and, with ``resume=``, the checkpoint to continue from.
+
+    A directory that already holds a checkpoint is never overwritten: starting a new run
+    there raises ``FileExistsError`` (pass ``resume=`` to continue it).
+    """
+    resume = cfg.get("resume")
+    run_dir = pathlib.Path(resume or cfg.get("run_dir") or default_run_dir(cfg))
+    state = load_checkpoint(run_dir, cfg) if resume else None
+    if state is None and (run_dir / "checkpoint.pt").exists():
+        raise FileExistsError(
+            f"{run_dir} already holds a run; pass resume={run_dir} to continue it or choose another run_dir"
+        )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json(run_dir / "config.json", cfg)
+    return run_dir, state
+
+
+class Progress:
+    """A tqdm bar over frames (``progress=true``) or, without it, one log line an iteration."""
+
+    def __init__(self, cfg: dict, frames_done: int, postfix: dict[str, str]):
+        self.postfix = postfix  # bar label -> metrics key
+        self.total = cfg["total_frames"]
+        self.bar = None
+        if cfg.get("progress", True):
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, initial=frames_done, unit="frames", dynamic_ncols=True)
+
+    def update(self, row: dict, frames: int) -> None:
+        if self.bar is not None:
+            self.bar.update(frames)
+            self.bar.set_postfix({label: f"{row[key]:.2f}" for label, key in self.postfix.items()}, refresh=False)
+        else:
+            import logging
+
+            logging.getLogger("elsllm_rl.training").info(
+                "frames %d/%d fps %.0f %s", row["frames"], self.total, row["fps"],
+                " ".join(f"{label} {row[key]:.3f}" for label, key in self.postfix.items()),
+            )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
