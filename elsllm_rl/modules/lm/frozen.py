@@ -128,6 +128,11 @@ class FrozenLanguageModel(TensorDictModuleBase):
 
         Returns the belief-layer hidden states ``(N, T, d)`` at positions ``0..T-1``.
         """
+        return self.sequence(embeddings)
+
+    def sequence(self, embeddings: torch.Tensor) -> torch.Tensor:
+        """:meth:`recompute` with autograd: gradients flow to the embeddings (the LM's
+        parameters stay frozen), for memories trained through the LM."""
         out = self.hf_model(inputs_embeds=embeddings, output_hidden_states=True, use_cache=False)
         layer = self.kernel.layer
         n_layers = len(self.kernel.weights.blocks)

@@ -1,0 +1,87 @@
+"""The belief over stored trajectory slices: what the incremental LM computed, recomputed in
+one batched causal pass per context segment (with gradients, for trainable memories)."""
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+__all__ = ["context_lengths", "recompute_over_slices"]
+
+
+def context_lengths(steps: torch.Tensor, window: int, keep: int) -> torch.Tensor:
+    """Tokens in the LM's context when the token of episode step ``k`` is added.
+
+    The incremental LM (:class:`~elsllm_rl.modules.lm.incremental.IncrementalTransformer`)
+    holds ``k + 1`` tokens while ``k < window``; when its cache is full it re-encodes the
+    last ``keep`` tokens, so afterwards the count cycles through ``keep + 1 .. window``
+    with period ``window - keep``. The context of step ``k`` is therefore steps
+    ``k - c + 1 .. k`` of its episode, a function of ``k`` alone.
+    """
+    steps = steps.long()
+    period = window - keep
+    after = keep + 1 + torch.remainder(steps - window, period)
+    return torch.where(steps < window, steps + 1, after)
+
+
+def recompute_over_slices(
+    lm_pass: Callable[[torch.Tensor], torch.Tensor],
+    embeddings: torch.Tensor,
+    steps: torch.Tensor,
+    window: int,
+    keep: int,
+    prefix_embeddings: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Beliefs of ``(N, T)`` stored steps, equal to what the incremental LM gave them.
+
+    Every step's context (see :func:`context_lengths`) is a run of the steps before it in
+    the same episode; steps whose contexts start at the same token share one causal pass
+    (a "segment": from an episode start or a window re-encode to the next), so the work
+    is about one LM pass over the tokens plus ``keep`` tokens per re-encode.
+
+    Args:
+        lm_pass: a causal pass ``(S, L, d) -> (S, L, d)`` at positions ``0..L-1`` (e.g.
+            :meth:`FrozenLanguageModel.sequence`, with gradients when the inputs have them).
+            Right padding is harmless: it only follows the real tokens.
+        embeddings: ``(N, T, d)`` aligned inputs of the stored steps, in time order per env.
+        steps: ``(N, T)`` episode step of each (``0`` at an episode start), e.g. the
+            ``episode_length`` entry at the root of the stored steps.
+        window: the LM's window ``W``. keep: tokens kept at a re-encode.
+        prefix_embeddings: ``(N, P, d)`` the inputs of the ``P`` steps before the slices
+            (the previous batch's last steps), for contexts that begin before them.
+
+    Returns:
+        ``(N, T, d)`` beliefs.
+
+    Raises:
+        ValueError: a context reaches back before the prefix.
+    """
+    n, t, d = embeddings.shape
+    p = 0 if prefix_embeddings is None else prefix_embeddings.shape[1]
+    full = embeddings if p == 0 else torch.cat([prefix_embeddings, embeddings], 1)
+    c = context_lengths(steps, window, keep)  # (N, T)
+    times = torch.arange(t)[None, :] + p  # time index of each step in `full`
+    start = times - (c - 1)  # time index where each step's context begins
+    if bool((start < 0).any()):
+        raise ValueError(
+            f"a context reaches {int(-start.min())} steps before the slices; pass at least "
+            f"{window - 1} preceding steps as prefix_embeddings"
+        )
+    # A new segment begins where the context start moves (episode start or re-encode).
+    new_segment = torch.ones(n, t, dtype=torch.bool)
+    new_segment[:, 1:] = start[:, 1:] != start[:, :-1]
+    seg_env, seg_col = new_segment.nonzero(as_tuple=True)
+    seg_start = start[seg_env, seg_col]
+    seg_id = torch.cumsum(new_segment.reshape(-1), 0).reshape(n, t) - 1  # segment of each step
+    seg_end = torch.full((len(seg_env),), -1, dtype=torch.long).scatter_reduce(
+        0, seg_id.reshape(-1), times.expand(n, t).reshape(-1), reduce="amax"
+    )
+    length = seg_end - seg_start + 1
+    width = int(length.max())
+    offsets = torch.arange(width)[None, :]
+    index = (seg_start[:, None] + offsets).clamp(max=p + t - 1)  # (S, L) time indices
+    batch = full[seg_env[:, None], index]
+    batch = batch * (offsets < length[:, None]).unsqueeze(-1).to(batch.dtype)
+    hidden = lm_pass(batch)  # (S, L, d)
+    pos_in_segment = times - start  # (N, T)
+    return hidden[seg_id, pos_in_segment]
