@@ -68,12 +68,27 @@ class ActorCritic:
     critic: TensorDictModule  # the value network GAE and the loss use
     operator: ActorValueOperator
     recurrent: bool = False
+    #: a belief computed by the policy and trained through the LM (the ablations)
+    memory: object | None = None
+    #: what the collector runs (default: ``actor``); the ablations prepend the memory
+    collect_policy: object | None = None
+
+    @property
+    def policy(self):
+        return self.collect_policy if self.collect_policy is not None else self.actor
+
+    def trainable_parameters(self) -> list:
+        params = list(self.operator.parameters())
+        if self.memory is not None:
+            params += [p for p in self.memory.parameters() if p.requires_grad]
+        return params
 
 
 def build_actor_critic(
     env: EnvBase,
     *,
     belief_key: str | None = None,
+    belief_dim: int | None = None,
     features: int = 256,
     memory: TensorDictModule | None = None,
     memory_out_key: str | None = None,
@@ -86,6 +101,8 @@ def build_actor_critic(
     Args:
         env: the training env (its specs give the observation, belief and action sizes).
         belief_key: concatenate this entry (the frozen belief) with the CNN features.
+        belief_dim: its width (default: read from the env's spec; the ablations compute
+            the belief in the policy, so the env has no spec for it).
         features: CNN output width.
         memory: a recurrent module run on the features (LSTM-PPO), reading ``"features"``.
         memory_out_key: the memory's output key.
@@ -95,7 +112,7 @@ def build_actor_critic(
     in_keys = ["observation"] + ([belief_key] if belief_key else [])
     width = features
     if belief_key:
-        width += int(env.observation_spec[belief_key].shape[-1])
+        width += belief_dim if belief_dim is not None else int(env.observation_spec[belief_key].shape[-1])
     trunk = TensorDictModule(FeatureNet(encoder), in_keys=in_keys, out_keys=["features"])
     head_key = "features"
     if memory is not None:

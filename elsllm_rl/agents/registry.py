@@ -4,7 +4,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from elsllm_rl.agents import dtqn, elsllm, helm, lstm_ppo, ppo
+from elsllm_rl.agents import ablations, dtqn, elsllm, helm, lstm_ppo, ppo
 
 __all__ = ["AGENTS", "AgentSpec", "get_agent"]
 
@@ -24,6 +24,14 @@ AGENTS: dict[str, AgentSpec] = {
     "ppo": AgentSpec("ppo", ppo.env_transforms, ppo.build, "CNN, no memory"),
     "lstm_ppo": AgentSpec("lstm_ppo", lstm_ppo.env_transforms, lstm_ppo.build, "CNN + LSTM trained over sequences"),
     "helm": AgentSpec("helm", helm.env_transforms, helm.build, "CNN + frozen LM belief of o_t tokens, cosine retrieval"),
+    "elsllm_train_input": AgentSpec(
+        "elsllm_train_input", ablations.env_transforms, ablations.build_train_input,
+        "ablation: a learnable MLP into the frozen LM (no JLP, no MHN)",
+    ),
+    "elsllm_train_llm": AgentSpec(
+        "elsllm_train_llm", ablations.env_transforms, ablations.build_train_llm,
+        "ablation: JLP into a randomly initialised LM trained from scratch (no MHN)",
+    ),
     "dtqn": AgentSpec("dtqn", dtqn.env_transforms, dtqn.build, "transformer over the last K observations, Q-learning"),
 }
 

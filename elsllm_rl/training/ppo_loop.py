@@ -79,7 +79,12 @@ def train(cfg: dict) -> dict:
 
     env = make_training_env(cfg, envs_per_worker, env_seed)
     net = agent_spec.build(env, SimpleNamespace(**cfg))
-    optimizer = torch.optim.AdamW(net.operator.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    if net.memory is not None and workers > 1:
+        raise ValueError(
+            f"agent={cfg['agent']} trains its memory in the policy and updates once per batch in one process: "
+            "use num_workers=1"
+        )
+    optimizer = torch.optim.AdamW(net.trainable_parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     loss_module = ClipPPOLoss(
         net.actor,
         net.critic,
@@ -96,6 +101,9 @@ def train(cfg: dict) -> dict:
     episodes = EpisodeLog()
     if state is not None:
         net.operator.load_state_dict(state["policy"])
+        if net.memory is not None:
+            net.memory.load_state_dict(state["memory"], strict=False)
+            net.memory.refresh()
         optimizer.load_state_dict(state["optimizer"])
         episodes.load_state_dict(state["episodes"])
         set_rng_states(state["rng"])
@@ -105,7 +113,7 @@ def train(cfg: dict) -> dict:
     if workers == 1:
         collector = Collector(
             env,
-            net.actor,
+            net.policy,
             frames_per_batch=frames_per_batch,
             total_frames=remaining or frames_per_batch,
             auto_register_policy_transforms=False,  # the agent's env transforms are explicit
@@ -135,12 +143,14 @@ def train(cfg: dict) -> dict:
 
     progress = Progress(cfg, frames_done, {"ret": "episode_return", "succ": "success_rate"})
     iteration = start_iteration
+    memory_prefix = {}  # the ablations: tokens preceding the batch, for the learner's contexts
 
     def checkpoint():
         save_checkpoint(
             run_dir,
             {
                 "policy": net.operator.state_dict(),
+                "memory": net.memory.trainable_state_dict() if net.memory is not None else None,
                 "optimizer": optimizer.state_dict(),
                 "config": cfg,
                 "frames": frames_done,
@@ -164,7 +174,7 @@ def train(cfg: dict) -> dict:
             ent = _linear(cfg["ent_coef"], cfg["ent_coef_final"], progress_frac)
             loss_module.entropy_coeff.fill_(ent)
 
-            stats = _update(cfg, net, data, advantage, loss_module, optimizer, buffer)
+            stats = _update(cfg, net, data, advantage, loss_module, optimizer, buffer, memory_prefix)
             if workers > 1:
                 collector.update_policy_weights_()
             update_time = time.perf_counter() - t_update
@@ -199,24 +209,55 @@ def train(cfg: dict) -> dict:
     return write_summary(cfg, run_dir, frames_done, episodes)
 
 
-def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer) -> dict:
+def _memory_beliefs(net, data: TensorDictBase, prefix: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ablations: beliefs of the batch's steps and of their next observations, from the
+    stored tokens (with gradients when enabled).
+
+    The next observation of the batch's last step continues its episode, so it is appended
+    to the sequence; inside the batch the next belief of a step is the following step's,
+    except after an episode end, where the final observation's belief is approximated by
+    the last step's (it only matters for the value bootstrap of time-outs).
+    """
+    tokens = torch.cat([data["token"], data["next", "token"][:, -1:]], 1)
+    steps = torch.cat([data["episode_length"][..., 0], data["next", "episode_length"][:, -1:, 0]], 1)
+    beliefs = net.memory.sequence_belief(tokens, steps, prefix)
+    root = beliefs[:, :-1]
+    following = beliefs[:, 1:]
+    done = data["next", "done"][..., 0].clone()
+    done[:, -1] = False
+    nxt = torch.where(done.unsqueeze(-1), root, following)
+    return root, nxt
+
+
+def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer, memory_prefix=None) -> dict:
     """PPO epochs over one batch; returns the mean losses of the last epoch."""
     sums: dict[str, float] = {}
     count = 0
-    params = list(net.operator.parameters())
+    params = net.trainable_parameters()
+    memory = net.memory
+    prefix = memory_prefix.get("tokens") if memory is not None else None
     for epoch in range(cfg["epochs"]):
+        if memory is not None:
+            with torch.no_grad():
+                root, nxt = _memory_beliefs(net, data, prefix)
+            data.set("belief", root)
+            data.set(("next", "belief"), nxt)
         with torch.no_grad(), set_recurrent_mode(net.recurrent):
             advantage(data)
-        if net.recurrent:
-            # whole env sequences per minibatch, so the LSTM sees its episodes in order
+        if net.recurrent or memory is not None:
+            # whole env sequences per minibatch: the LSTM (or the LM) sees its episodes in order
             perm = torch.randperm(data.shape[0]).chunk(cfg["minibatches"])
-            batches = (data[idx] for idx in perm)
+            batches = ((data[idx], idx) for idx in perm)
         else:
             buffer.empty()
             buffer.extend(data.reshape(-1))
-            batches = iter(buffer)
+            batches = ((b, None) for b in buffer)
         last_epoch = epoch == cfg["epochs"] - 1
-        for batch in batches:
+        for batch, idx in batches:
+            if memory is not None:
+                batch = batch.clone(False)
+                root, _ = _memory_beliefs(net, batch, None if prefix is None else prefix[idx])
+                batch.set("belief", root)  # with gradients into the trained memory
             with set_recurrent_mode(net.recurrent):
                 out = loss_module(batch)
             loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
@@ -229,4 +270,9 @@ def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, b
                 for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction"):
                     if key in out.keys():
                         sums[key] = sums.get(key, 0.0) + float(out[key].detach().mean())
+    if memory is not None:
+        memory.refresh()
+        keep = memory.window - 1
+        seq = data["token"] if prefix is None else torch.cat([prefix, data["token"]], 1)
+        memory_prefix["tokens"] = seq[:, -keep:].clone()
     return {k: v / max(count, 1) for k, v in sums.items()}

@@ -4,7 +4,7 @@
 # and the command line.
 
 # --- what to train
-agent: elsllm            # elsllm | ppo | lstm_ppo | helm | dtqn
+agent: elsllm            # elsllm | ppo | lstm_ppo | helm | dtqn | elsllm_train_input | elsllm_train_llm
 env: DoorKey-5x5         # any id make_env accepts (RandomMaze, DoorKey-5x5, ..., procgen:maze)
 env_options: {}          # passed to make_env, e.g. {obs_mode: symbolic}
 seed: 0
@@ -33,6 +33,7 @@ max_grad_norm: 0.5
 encoder: auto            # auto: a CNN chosen by the observation shape (IMPALA for Procgen) | vit
 features: 256            # encoder output width
 lstm_hidden: 256         # lstm_ppo
+train_input_hidden: 512  # elsllm_train_input: hidden width of the token -> embedding MLP
 
 # --- the frozen belief (elsllm, helm)
 lm: minilm               # minilm | tiny | tiny-gpt2 | path to a Hugging Face model directory

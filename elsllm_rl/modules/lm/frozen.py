@@ -42,6 +42,9 @@ class FrozenLanguageModel(TensorDictModuleBase):
         out_keys: ``[belief_key]``, default ``["belief"]``.
         env_index_key: default ``"env_index"``.
         is_init_key: default ``"is_init"``.
+        model: a Hugging Face base model to run instead of loading ``lm`` (the TrainLLM
+            ablation passes a randomly initialised, trainable one; call :meth:`refresh`
+            after each update so the incremental kernel sees the new weights).
 
     Examples:
         >>> import torch
@@ -63,6 +66,7 @@ class FrozenLanguageModel(TensorDictModuleBase):
         out_keys: list[NestedKey] | None = None,
         env_index_key: NestedKey = "env_index",
         is_init_key: NestedKey = "is_init",
+        model: torch.nn.Module | None = None,
     ):
         super().__init__()
         self.in_keys = ["lm_input"] if in_keys is None else list(in_keys)
@@ -70,7 +74,8 @@ class FrozenLanguageModel(TensorDictModuleBase):
         self.env_index_key = env_index_key
         self.is_init_key = is_init_key
         self.lm_name = str(lm)
-        self.hf_model = load_hf_model(str(lm), seed)
+        # ``model``: run this (e.g. trainable) model instead of the cached frozen one
+        self.hf_model = load_hf_model(str(lm), seed) if model is None else model
         self.kernel = IncrementalTransformer(TransformerWeights.from_hf(self.hf_model), window, keep, layer)
         self.train(False)
 
@@ -95,6 +100,10 @@ class FrozenLanguageModel(TensorDictModuleBase):
 
     def allocate(self, batch_size: int) -> None:
         self.kernel.allocate(batch_size)
+
+    def refresh(self) -> None:
+        """Re-reads the model's weights into the incremental kernel (after training it)."""
+        self.kernel.refresh(TransformerWeights.from_hf(self.hf_model))
 
     def reset(self, mask: torch.Tensor) -> None:
         self.kernel.reset(mask)

@@ -186,6 +186,11 @@ class IncrementalTransformer:
         self.batch_size = 0
         self.length = torch.zeros(0, dtype=torch.long)
 
+    def refresh(self, weights: TransformerWeights) -> None:
+        """Uses new weights (of the same architecture): a trained LM after an update."""
+        self.weights = weights
+        self._blocks = weights.blocks[: self.layer]
+
     # ------------------------------------------------------------------ state
     def allocate(self, batch_size: int) -> None:
         """(Re)allocates empty caches for ``batch_size`` envs."""

@@ -109,3 +109,24 @@ def load_hf_model(lm: str, seed: int = 0) -> torch.nn.Module:
     model.eval()
     model.requires_grad_(False)
     return model
+
+
+def build_random_lm(lm: str | os.PathLike, seed: int = 0) -> torch.nn.Module:
+    """A fresh, randomly initialised, trainable copy of ``lm``'s architecture.
+
+    The configuration is ``lm``'s (the embedded MiniLM, a tiny config or a directory),
+    with dropout off so that the incremental pass at collection and the batched pass in
+    the learner compute the same function. Not cached: every call builds new weights.
+    """
+    from transformers import AutoModel
+
+    base = load_hf_model(str(lm), seed)
+    config = base.config.__class__.from_dict(base.config.to_dict())
+    for key in ("hidden_dropout_prob", "attention_probs_dropout_prob", "resid_pdrop", "embd_pdrop", "attn_pdrop"):
+        if hasattr(config, key):
+            setattr(config, key, 0.0)
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        model = AutoModel.from_config(config)
+    model.eval()
+    return model
