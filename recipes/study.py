@@ -62,7 +62,7 @@ def report(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     by_env: dict[str, list[pathlib.Path]] = defaultdict(list)
     finals: dict[tuple[str, str], list[dict]] = defaultdict(list)
-    command = None
+    shared_config = None
     for summary_path in sorted(root.glob("*/summary.json")):
         run_dir = summary_path.parent
         summary = json.loads(summary_path.read_text())
@@ -73,9 +73,8 @@ def report(args) -> int:
                 shutil.copy(run_dir / name, dest / name)
         by_env[summary["env"]].append(dest)
         finals[(summary["env"], summary["agent"])].append(summary)
-        if command is None and (run_dir / "config.json").is_file():
-            cfg = json.loads((run_dir / "config.json").read_text())
-            command = cfg
+        if shared_config is None and (run_dir / "config.json").is_file():
+            shared_config = json.loads((run_dir / "config.json").read_text())
     lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
              "frames of each run; mean ± std over seeds.", ""]
     lines += ["| env | agent | seeds | frames | final return | final episode length | final success rate |",
@@ -100,9 +99,9 @@ def report(args) -> int:
         png = out / f"curves_{env.replace('/', '-').replace(':', '-')}.png"
         plot_runs(dirs, png, title=env)
         lines.append(f"![{env}]({png.name})")
-    if command is not None:
+    if shared_config is not None:
         keys = ("env_options", "num_envs", "rollout_len", "lr", "ent_coef", "lm", "beta", "window")
-        lines += ["", "Configuration (shared keys): " + ", ".join(f"`{k}={command.get(k)}`" for k in keys)]
+        lines += ["", "Configuration (shared keys): " + ", ".join(f"`{k}={shared_config.get(k)}`" for k in keys)]
     (out / "README.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'README.md'}")
     return 0

@@ -45,11 +45,8 @@ class TrainableBelief(TensorDictModuleBase):
 
     def trainable_state_dict(self) -> dict:
         """The trained parameters only (a frozen pre-trained LM is not saved)."""
-        return {k: v for k, v in self.state_dict().items() if self._is_trainable(k)}
-
-    def _is_trainable(self, name: str) -> bool:
-        params = dict(self.named_parameters())
-        return name in params and params[name].requires_grad
+        trained = {name for name, p in self.named_parameters() if p.requires_grad}
+        return {k: v for k, v in self.state_dict().items() if k in trained}
 
     def refresh(self) -> None:
         """After an update: the incremental kernel re-reads a trained LM's weights."""

@@ -152,7 +152,9 @@ class ActionObservationToken(Transform):
     @property
     def token_dim(self) -> int:
         """``d_a + d_o``: the one-hot size (0 without the action) plus the observation size."""
-        obs_spec = self._observation_spec_of_parent()
+        return self._token_size(self._observation_spec_of_parent())
+
+    def _token_size(self, obs_spec: TensorSpec) -> int:
         return self.num_actions * self.include_action + int(self._obs_event_shape(obs_spec).numel())
 
     # ----------------------------------------------------------------- compute
@@ -201,7 +203,7 @@ class ActionObservationToken(Transform):
         parent = self.parent
         obs_spec = observation_spec[self.observation_key]
         self._scaling(obs_spec)
-        d = self.num_actions * self.include_action + int(self._obs_event_shape(obs_spec).numel())
+        d = self._token_size(obs_spec)
         observation_spec[self.token_key] = Unbounded(
             shape=(*parent.batch_size, d), dtype=torch.float32, device=obs_spec.device
         )

@@ -205,10 +205,6 @@ class IncrementalTransformer:
         """Empties the caches of the envs where ``mask`` (shape ``(batch,)``) is ``True``."""
         self.length = torch.where(mask.reshape(-1), 0, self.length)
 
-    def state_bytes(self) -> int:
-        per = sum(k.numel() + v.numel() for k, v in zip(self.keys, self.values)) + self.history.numel()
-        return 4 * per
-
     # ------------------------------------------------------------------ compute
     def _act(self, x: torch.Tensor) -> torch.Tensor:
         return F.gelu(x) if self.weights.activation == "gelu" else F.gelu(x, approximate="tanh")
