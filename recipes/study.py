@@ -2,7 +2,8 @@
 
 Runs one ``recipes/train.py`` process after another; a finished run (its summary.json
 covers the budget) is skipped and a stopped one resumes from its checkpoint, so the study
-can be stopped and restarted at will.
+can be stopped and restarted at will. ``--jobs 2`` runs two at a time with one torch thread
+each (their output goes to study.log in each run directory).
 
     .venv/bin/python recipes/study.py run --envs Unlock RedBlueDoors-6x6 \\
         --agents elsllm ppo lstm_ppo helm --seeds 0 1 2 --total-frames 300000 \\
@@ -16,7 +17,9 @@ figures (mean ± std over seeds) to README.md in the output folder.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
+import os
 import pathlib
 import shutil
 import statistics
@@ -31,8 +34,11 @@ def _run_dir(root: pathlib.Path, agent: str, env: str, seed: int) -> pathlib.Pat
     return root / f"{agent}_{env.replace('/', '-').replace(':', '-')}_s{seed}"
 
 
-def run(args) -> int:
+def _commands(args) -> list[tuple[pathlib.Path, list[str]]]:
+    """The train.py command of every run still to do, in grid order (env, seed, agent)."""
     root = pathlib.Path(args.root)
+    todo = []
+    threads = [f"threads={max(1, (os.cpu_count() or 1) // args.jobs)}"] if args.jobs > 1 else []
     for env in args.envs:
         for seed in args.seeds:
             for agent in args.agents:
@@ -44,14 +50,35 @@ def run(args) -> int:
                 where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
                 cmd = [
                     sys.executable, str(ROOT / "recipes" / "train.py"), f"agent={agent}", f"env={env}", f"seed={seed}",
-                    f"total_frames={args.total_frames}", where, "progress=false", *args.overrides,
+                    f"total_frames={args.total_frames}", where, "progress=false", *threads, *args.overrides,
                 ]
-                print("[study] " + " ".join(cmd), flush=True)
-                code = subprocess.call(cmd, cwd=ROOT)
-                if code:
-                    print(f"[study] {run_dir} failed with exit code {code}", flush=True)
-                    return code
-    return 0
+                todo.append((run_dir, cmd))
+    return todo
+
+
+def run(args) -> int:
+    """Run the grid, ``args.jobs`` train.py processes at a time (each with cores/jobs threads)."""
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs must be at least 1, got {args.jobs}")
+    todo = _commands(args)
+
+    def one(item) -> int:
+        run_dir, cmd = item
+        print("[study] " + " ".join(cmd), flush=True)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        with open(run_dir / "study.log", "a") as log:
+            code = subprocess.call(cmd, cwd=ROOT, stdout=log if args.jobs > 1 else None, stderr=subprocess.STDOUT if args.jobs > 1 else None)
+        print(f"[study] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}", flush=True)
+        return code
+
+    if args.jobs == 1:
+        for item in todo:
+            if code := one(item):
+                return code
+        return 0
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        codes = list(pool.map(one, todo))
+    return max(codes, default=0)
 
 
 def report(args) -> int:
@@ -116,6 +143,8 @@ def main(argv: list[str]) -> int:
     p_run.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p_run.add_argument("--total-frames", type=int, required=True)
     p_run.add_argument("--root", required=True)
+    p_run.add_argument("--jobs", type=int, default=1,
+                       help="train.py processes at once, each with cores/jobs torch threads (default 1)")
     p_run.add_argument("overrides", nargs="*", help="extra key=value overrides for train.py (after --)")
     p_rep = sub.add_parser("report", help="copy results and write the table and curves")
     p_rep.add_argument("--root", required=True)

@@ -11,7 +11,7 @@ from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperato
 
 from elsllm_rl.modules.encoders import ObservationEncoder
 
-__all__ = ["ActorCritic", "FeatureNet", "build_actor_critic", "observation_bounds"]
+__all__ = ["ActorCritic", "Concat", "FeatureNet", "build_actor_critic", "observation_bounds"]
 
 
 class FeatureNet(nn.Module):
@@ -26,6 +26,13 @@ class FeatureNet(nn.Module):
         if not extra:
             return features
         return torch.cat([features, *extra], dim=-1)
+
+
+class Concat(nn.Module):
+    """Concatenate its inputs along the last dimension (a skip connection around a memory)."""
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return torch.cat(inputs, dim=-1)
 
 
 def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
@@ -92,6 +99,7 @@ def build_actor_critic(
     features: int = 256,
     memory: TensorDictModule | None = None,
     memory_out_key: str | None = None,
+    memory_skip: bool = False,
     actor_hidden: int = 128,
     critic_hidden: int = 512,
     encoder_kind: str = "auto",
@@ -106,6 +114,8 @@ def build_actor_critic(
         features: CNN output width.
         memory: a recurrent module run on the features (LSTM-PPO), reading ``"features"``.
         memory_out_key: the memory's output key.
+        memory_skip: the heads read ``concat(features, memory output)`` rather than the
+            memory output alone, as ELSLLM's heads read ``concat(features, belief)``.
     """
     shape, low, high = observation_bounds(env)
     encoder = ObservationEncoder(shape, low, high, features=features, kind=encoder_kind)
@@ -118,7 +128,12 @@ def build_actor_critic(
     if memory is not None:
         trunk = TensorDictSequential(trunk, memory)
         head_key = memory_out_key
-        width = int(memory.lstm.hidden_size) if hasattr(memory, "lstm") else width
+        memory_width = int(memory.lstm.hidden_size) if hasattr(memory, "lstm") else width
+        width = width + memory_width if memory_skip else memory_width
+        if memory_skip:
+            skip = TensorDictModule(Concat(), in_keys=["features", memory_out_key], out_keys=["head_input"])
+            trunk = TensorDictSequential(trunk, skip)
+            head_key = "head_input"
     action_spec = env.full_action_spec[env.action_key]
     n_actions = int(action_spec.space.n)
     policy_head = ProbabilisticActor(

@@ -19,4 +19,7 @@ def env_transforms(cfg) -> list[Transform]:
 
 
 def build(env: EnvBase, cfg) -> ActorCritic:
-    return build_actor_critic(env, features=cfg.features, memory=_lstm(cfg), memory_out_key="memory", encoder_kind=cfg.encoder)
+    return build_actor_critic(
+        env, features=cfg.features, memory=_lstm(cfg), memory_out_key="memory",
+        memory_skip=bool(cfg.lstm_skip), encoder_kind=cfg.encoder,
+    )

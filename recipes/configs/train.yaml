@@ -33,6 +33,7 @@ max_grad_norm: 0.5
 encoder: auto            # auto: a CNN chosen by the observation shape (IMPALA for Procgen) | vit
 features: 256            # encoder output width
 lstm_hidden: 256         # lstm_ppo
+lstm_skip: true          # lstm_ppo: heads read concat(CNN features, LSTM output), like ELSLLM's concat(features, belief)
 train_input_hidden: 512  # elsllm_train_input: hidden width of the token -> embedding MLP
 
 # --- the frozen belief (elsllm, helm)

@@ -28,8 +28,13 @@ def test_train_py_prints_the_result_and_rejects_bad_keys(tmp_path):
 def test_study_runs_skips_done_runs_and_reports(tmp_path):
     args = ["recipes/study.py", "run", "--envs", "DoorKey-5x5", "--agents", "ppo", "--seeds", "0", "1",
             "--total-frames", "64", "--root", str(tmp_path / "runs"), "--", *TINY]
-    res = _py(*args)
+    res = _py(*args[:-len(TINY) - 1], "--jobs", "2", "--", *TINY)  # two runs at once, one thread each
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert res.stdout.count("finished: ") == 2
+    for seed in (0, 1):
+        run_dir = tmp_path / "runs" / f"ppo_DoorKey-5x5_s{seed}"
+        assert json.loads((run_dir / "config.json").read_text())["threads"] == 1
+        assert "run directory:" in (run_dir / "study.log").read_text()
     again = _py(*args)
     assert again.stdout.count("done already") == 2
     out = tmp_path / "results"
