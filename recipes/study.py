@@ -83,7 +83,7 @@ def run(args) -> int:
 
 def report(args) -> int:
     sys.path.insert(0, str(ROOT))
-    from elsllm_rl.evaluation import plot_runs
+    from elsllm_rl.evaluation import frames_to_return, plot_runs, read_metrics
 
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -99,13 +99,17 @@ def report(args) -> int:
             if (run_dir / name).is_file():
                 shutil.copy(run_dir / name, dest / name)
         by_env[summary["env"]].append(dest)
+        summary["frames_to_threshold"] = frames_to_return(read_metrics(run_dir), args.threshold, summary["final_window"])
         finals[(summary["env"], summary["agent"])].append(summary)
         if shared_config is None and (run_dir / "config.json").is_file():
             shared_config = json.loads((run_dir / "config.json").read_text())
     lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
              "frames of each run; mean ± std over seeds.", ""]
-    lines += ["| env | agent | seeds | frames | final return | final episode length | final success rate |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"Frames to return {args.threshold}: the first frame count at which the mean return over the "
+              "trailing 20,480-frame window reaches it, mean over the seeds that got there (how many did).", ""]
+    lines += ["| env | agent | seeds | frames | final return | final episode length | final success rate | "
+              f"frames to return {args.threshold} |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
 
     def fmt(values):
         values = [v for v in values if v == v]
@@ -115,11 +119,16 @@ def report(args) -> int:
             return f"{values[0]:.3f}"
         return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
+    def reached(runs):
+        hits = [r["frames_to_threshold"] for r in runs if r["frames_to_threshold"] is not None]
+        mean = f"{statistics.mean(hits) / 1000:.0f}k" if hits else "never"
+        return f"{mean} ({len(hits)}/{len(runs)})"
+
     for (env, agent), runs in sorted(finals.items()):
         lines.append(
             f"| {env} | {agent} | {len(runs)} | {min(r['frames'] for r in runs)} | "
             f"{fmt([r['final_return'] for r in runs])} | {fmt([r['final_episode_length'] for r in runs])} | "
-            f"{fmt([r['final_success_rate'] for r in runs])} |"
+            f"{fmt([r['final_success_rate'] for r in runs])} | {reached(runs)} |"
         )
     lines.append("")
     for env, dirs in sorted(by_env.items()):
@@ -149,6 +158,7 @@ def main(argv: list[str]) -> int:
     p_rep = sub.add_parser("report", help="copy results and write the table and curves")
     p_rep.add_argument("--root", required=True)
     p_rep.add_argument("--out", required=True)
+    p_rep.add_argument("--threshold", type=float, default=0.8, help="return for the frames-to-return column")
     args = parser.parse_args(argv)
     return run(args) if args.command == "run" else report(args)
 

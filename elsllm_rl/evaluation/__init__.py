@@ -1,7 +1,8 @@
-"""Episode figures, the final-window summary and training-curve plots."""
+"""Episode figures, the final-window summary, sample efficiency and training-curve plots."""
 from __future__ import annotations
 
 from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
 from elsllm_rl.evaluation.plots import plot_runs, read_metrics
+from elsllm_rl.evaluation.sample_efficiency import frames_to_return
 
-__all__ = ["EpisodeLog", "finished_episodes", "plot_runs", "read_metrics"]
+__all__ = ["EpisodeLog", "finished_episodes", "frames_to_return", "plot_runs", "read_metrics"]

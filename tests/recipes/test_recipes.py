@@ -42,6 +42,7 @@ def test_study_runs_skips_done_runs_and_reports(tmp_path):
     assert rep.returncode == 0, rep.stderr[-2000:]
     table = (out / "README.md").read_text()
     assert "| DoorKey-5x5 | ppo | 2 | 64 |" in table
+    assert "never (0/2) |" in table  # 64 frames reach no return of 0.8
     assert (out / "curves_DoorKey-5x5.png").is_file()
     assert json.loads((out / "ppo_DoorKey-5x5_s1" / "summary.json").read_text())["seed"] == 1
 

@@ -1,0 +1,51 @@
+"""Sample efficiency: how many frames a run needs before its return reaches a level."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["frames_to_return"]
+
+
+def frames_to_return(metrics: dict[str, np.ndarray], threshold: float, window: int = 20480) -> float | None:
+    """The first frame count at which the mean return over a trailing window reaches ``threshold``.
+
+    The trailing mean at iteration ``i`` averages the returns of the episodes that ended
+    in the last ``window`` frames (rows weighted by their ``episodes`` count), the same
+    window as the final figure of ``summary.json``. Only iterations whose window lies
+    wholly inside the run count (``frames >= window``), so that a lucky first episode does
+    not count as reaching the level.
+
+    Args:
+        metrics: columns of a ``metrics.csv`` (:func:`~elsllm_rl.evaluation.read_metrics`).
+        threshold: the return to reach.
+        window: the trailing window in environment frames.
+
+    Returns:
+        The ``frames`` value of the first such iteration, or ``None`` if the run never
+        gets there.
+
+    Examples:
+        >>> import numpy as np
+        >>> m = {"frames": np.array([1000.0, 2000, 3000, 4000]),
+        ...      "episode_return": np.array([0.0, np.nan, 0.9, 0.95]),
+        ...      "episodes": np.array([4.0, 0, 2, 2])}
+        >>> frames_to_return(m, 0.8, window=1500)
+        3000.0
+        >>> frames_to_return(m, 0.8, window=2500)  # at 3000: 1.8 / 6 episodes; at 4000: 3.7 / 4
+        4000.0
+        >>> frames_to_return(m, 0.8, window=10000) is None
+        True
+    """
+    frames = np.asarray(metrics["frames"], dtype=float)
+    episodes = np.asarray(metrics["episodes"], dtype=float)
+    returns = np.nan_to_num(np.asarray(metrics["episode_return"], dtype=float)) * (episodes > 0)
+    weighted = np.cumsum(returns * episodes)
+    counts = np.cumsum(episodes)
+    for i, f in enumerate(frames):
+        if f < window:
+            continue
+        j = int(np.searchsorted(frames, f - window, side="right")) - 1  # last row outside the window
+        n = counts[i] - (counts[j] if j >= 0 else 0.0)
+        if n > 0 and (weighted[i] - (weighted[j] if j >= 0 else 0.0)) / n >= threshold:
+            return float(f)
+    return None
