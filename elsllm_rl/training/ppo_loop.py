@@ -92,7 +92,9 @@ def train(cfg: dict) -> dict:
         entropy_coeff=cfg["ent_coef"],
         critic_coeff=cfg["vf_coef"],
         loss_critic_type="l2",
-        normalize_advantage=True,
+        # minibatches of whole env sequences (LSTM-PPO, the ablations) hold few episodes
+        # each: their advantages are normalised over the whole batch in _update instead
+        normalize_advantage=not _sequence_minibatches(net),
     )
     advantage = GAE(
         gamma=cfg["gamma"], lmbda=cfg["gae_lambda"], value_network=net.critic, average_gae=False,
@@ -229,6 +231,21 @@ def _memory_beliefs(net, data: TensorDictBase, prefix: torch.Tensor | None) -> t
     return root, nxt
 
 
+def _sequence_minibatches(net) -> bool:
+    """Whether PPO's minibatches are whole env sequences (a recurrent or trained memory)."""
+    return bool(net.recurrent or net.memory is not None)
+
+
+def _normalized(advantage: torch.Tensor) -> torch.Tensor:
+    """Advantages scaled to zero mean and unit std over the whole batch.
+
+    With minibatches of whole env sequences, one minibatch may hold the batch's only
+    rewarded episode: normalising per minibatch would blow the others' noise up to the
+    same scale as that signal.
+    """
+    return (advantage - advantage.mean()) / advantage.std().clamp_min(1e-8)
+
+
 def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer, memory_prefix=None) -> dict:
     """PPO epochs over one batch; returns the mean losses of the last epoch."""
     sums: dict[str, float] = {}
@@ -244,8 +261,9 @@ def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, b
             data.set(("next", "belief"), nxt)
         with torch.no_grad(), set_recurrent_mode(net.recurrent):
             advantage(data)
-        if net.recurrent or memory is not None:
+        if _sequence_minibatches(net):
             # whole env sequences per minibatch: the LSTM (or the LM) sees its episodes in order
+            data.set("advantage", _normalized(data.get("advantage")))
             perm = torch.randperm(data.shape[0]).chunk(cfg["minibatches"])
             batches = ((data[idx], idx) for idx in perm)
         else:

@@ -144,3 +144,19 @@ def test_checkpoint_from_before_a_new_key_resumes_at_its_default(tmp_path):
     assert summary["frames"] == 128
     with pytest.raises(ConfigMismatchError, match="encoder"):
         train(load_config([*TINY, "agent=ppo", "encoder=vit", "total_frames=192", f"resume={tmp_path / 'run'}"]))
+
+
+def test_sequence_minibatches_normalise_advantages_over_the_whole_batch():
+    from types import SimpleNamespace
+
+    from elsllm_rl.training.ppo_loop import _normalized, _sequence_minibatches
+
+    assert _sequence_minibatches(SimpleNamespace(recurrent=True, memory=None))
+    assert _sequence_minibatches(SimpleNamespace(recurrent=False, memory=object()))
+    assert not _sequence_minibatches(SimpleNamespace(recurrent=False, memory=None))
+    adv = torch.zeros(4, 8, 1)
+    adv[1, 3] = 5.0  # one rewarded step in one env sequence
+    out = _normalized(adv)
+    assert abs(float(out.mean())) < 1e-6 and abs(float(out.std()) - 1) < 1e-5
+    # the other sequences keep their (small, equal) values: no per-minibatch blow-up
+    assert torch.allclose(out[0], out[2]) and float(out[0].abs().max()) < 0.2
