@@ -89,7 +89,7 @@ def report(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     by_env: dict[str, list[pathlib.Path]] = defaultdict(list)
     finals: dict[tuple[str, str], list[dict]] = defaultdict(list)
-    shared_config = None
+    env_config: dict[str, dict] = {}  # the first run's config of each env (task defaults differ per env)
     for summary_path in sorted(root.glob("*/summary.json")):
         run_dir = summary_path.parent
         summary = json.loads(summary_path.read_text())
@@ -101,8 +101,8 @@ def report(args) -> int:
         by_env[summary["env"]].append(dest)
         summary["frames_to_threshold"] = frames_to_return(read_metrics(run_dir), args.threshold, summary["final_window"])
         finals[(summary["env"], summary["agent"])].append(summary)
-        if shared_config is None and (run_dir / "config.json").is_file():
-            shared_config = json.loads((run_dir / "config.json").read_text())
+        if summary["env"] not in env_config and (run_dir / "config.json").is_file():
+            env_config[summary["env"]] = json.loads((run_dir / "config.json").read_text())
     lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
              "frames of each run; mean ± std over seeds.", ""]
     lines += [f"Frames to return {args.threshold}: the first frame count at which the mean return over the "
@@ -135,9 +135,10 @@ def report(args) -> int:
         png = out / f"curves_{env.replace('/', '-').replace(':', '-')}.png"
         plot_runs(dirs, png, title=env)
         lines.append(f"![{env}]({png.name})")
-    if shared_config is not None:
-        keys = ("env_options", "num_envs", "rollout_len", "lr", "ent_coef", "lm", "beta", "window")
-        lines += ["", "Configuration (shared keys): " + ", ".join(f"`{k}={shared_config.get(k)}`" for k in keys)]
+    keys = ("env_options", "num_envs", "rollout_len", "lr", "ent_coef", "ent_coef_final", "lm", "beta", "window")
+    for env, config in sorted(env_config.items()):
+        lines += ["", f"Configuration on {env} (keys every agent shares): "
+                  + ", ".join(f"`{k}={config.get(k)}`" for k in keys)]
     (out / "README.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'README.md'}")
     return 0
