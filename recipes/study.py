@@ -67,7 +67,9 @@ def run(args) -> int:
         print("[study] " + " ".join(cmd), flush=True)
         run_dir.mkdir(parents=True, exist_ok=True)
         with open(run_dir / "study.log", "a") as log:
-            code = subprocess.call(cmd, cwd=ROOT, stdout=log if args.jobs > 1 else None, stderr=subprocess.STDOUT if args.jobs > 1 else None)
+            # one job prints to the terminal; several would interleave, so each logs to its run
+            out = {"stdout": log, "stderr": subprocess.STDOUT} if args.jobs > 1 else {}
+            code = subprocess.call(cmd, cwd=ROOT, **out)
         print(f"[study] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}", flush=True)
         return code
 

@@ -39,13 +39,12 @@ def frames_to_return(metrics: dict[str, np.ndarray], threshold: float, window: i
     frames = np.asarray(metrics["frames"], dtype=float)
     episodes = np.asarray(metrics["episodes"], dtype=float)
     returns = np.nan_to_num(np.asarray(metrics["episode_return"], dtype=float)) * (episodes > 0)
-    weighted = np.cumsum(returns * episodes)
-    counts = np.cumsum(episodes)
-    for i, f in enumerate(frames):
-        if f < window:
-            continue
-        j = int(np.searchsorted(frames, f - window, side="right")) - 1  # last row outside the window
-        n = counts[i] - (counts[j] if j >= 0 else 0.0)
-        if n > 0 and (weighted[i] - (weighted[j] if j >= 0 else 0.0)) / n >= threshold:
-            return float(f)
-    return None
+    # cumulative sums with a leading zero: window sums are differences of two entries
+    weighted = np.concatenate([[0.0], np.cumsum(returns * episodes)])
+    counts = np.concatenate([[0.0], np.cumsum(episodes)])
+    start = np.searchsorted(frames, frames - window, side="right")  # first row inside each window
+    end = np.arange(1, len(frames) + 1)
+    n = counts[end] - counts[start]
+    mean = np.divide(weighted[end] - weighted[start], n, out=np.zeros_like(n), where=n > 0)
+    hits = np.flatnonzero((frames >= window) & (n > 0) & (mean >= threshold))
+    return float(frames[hits[0]]) if hits.size else None
