@@ -107,10 +107,10 @@ def report(args) -> int:
             env_config[summary["env"]] = json.loads((run_dir / "config.json").read_text())
     lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
              "frames of each run; mean ± std over seeds.", ""]
-    lines += [f"Frames to return {args.threshold}: the first frame count at which the mean return over the "
-              "trailing 20,480-frame window reaches it, mean over the seeds that got there (how many did).", ""]
-    lines += ["| env | agent | seeds | frames | final return | final episode length | final success rate | "
-              f"frames to return {args.threshold} |",
+    lines += [(f"Frames to return {args.threshold}: the first frame count at which the mean return over the "
+               "trailing 20,480-frame window reaches it, mean over the seeds that got there (how many did)."), ""]
+    lines += [("| env | agent | seeds | frames | final return | final episode length | final success rate | "
+               f"frames to return {args.threshold} |"),
               "| --- | --- | --- | --- | --- | --- | --- | --- |"]
 
     def fmt(values):
