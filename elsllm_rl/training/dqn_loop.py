@@ -27,7 +27,7 @@ from elsllm_rl.training.run_files import (
     write_summary,
 )
 
-__all__ = ["make_slice_buffer", "sample_slices", "slice_mask", "train_dtqn"]
+__all__ = ["make_slice_buffer", "planned_updates", "sample_slices", "slice_mask", "train_dtqn"]
 
 logger = logging.getLogger(__name__)
 
@@ -73,6 +73,18 @@ def sample_slices(buffer: ReplayBuffer):
     return batch
 
 
+def planned_updates(cfg: dict) -> int:
+    """Gradient updates a DTQN run of ``cfg`` makes: one per ``1 / dtqn_updates_per_step``
+    frames after the random prefill (``dtqn_target_update`` counts these updates, so it
+    must be scaled with ``dtqn_updates_per_step`` to keep the paper's every-10k-env-steps).
+
+    Examples:
+        >>> planned_updates({"total_frames": 100_000, "dtqn_prefill": 10_000, "dtqn_updates_per_step": 0.0625})
+        5625
+    """
+    return int(max(cfg["total_frames"] - cfg["dtqn_prefill"], 0) * cfg["dtqn_updates_per_step"])
+
+
 def train_dtqn(cfg: dict) -> dict:
     """Trains DTQN on ``cfg["env"]``; writes the same run files as the PPO agents.
 
@@ -90,6 +102,13 @@ def train_dtqn(cfg: dict) -> dict:
         raise ValueError("dtqn updates once per environment step from one process: use num_workers=1")
     torch.set_num_threads(int(cfg.get("threads") or os.cpu_count() or 1))
     torch.manual_seed(cfg["seed"])
+    if planned_updates(cfg) < cfg["dtqn_target_update"]:
+        logger.warning(
+            "dtqn_target_update=%d updates, but this run makes only %d: the target network is never refreshed "
+            "(with dtqn_updates_per_step=%g, %d updates are the paper's 10k env steps)",
+            cfg["dtqn_target_update"], planned_updates(cfg), cfg["dtqn_updates_per_step"],
+            max(1, round(10_000 * cfg["dtqn_updates_per_step"])),
+        )
 
     start_iteration = 0 if state is None else state["iteration"]
     frames_done = 0 if state is None else state["frames"]

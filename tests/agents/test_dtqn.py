@@ -9,7 +9,7 @@ from torchrl.objectives import HardUpdate
 from elsllm_rl.agents import dtqn
 from elsllm_rl.envs import make_env
 from elsllm_rl.training import load_config, train
-from elsllm_rl.training.dqn_loop import make_slice_buffer, sample_slices
+from elsllm_rl.training.dqn_loop import make_slice_buffer, planned_updates, sample_slices
 from elsllm_rl.training.dtqn_loss import DTQNLoss
 
 SMALL = dict(dtqn_context=6, dtqn_dim=16, dtqn_layers=1, dtqn_heads=2, dtqn_obs_embed=2, dtqn_gating="residual",
@@ -117,3 +117,16 @@ def test_dtqn_trains_and_writes_the_run_files(tmp_path):
         "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4", "dtqn_target_update=10",
         "progress=false"]], "total_frames=128", f"resume={tmp_path / 'run'}"])
     assert train(resumed)["frames"] == 128
+
+
+def test_a_target_interval_the_run_never_reaches_is_warned(tmp_path, caplog):
+    cfg = load_config([
+        "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
+        "total_frames=32", "dtqn_prefill=16", "dtqn_context=4", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=2",
+        "dtqn_updates_per_step=0.25", "dtqn_target_update=10", f"run_dir={tmp_path / 'run'}", "progress=false",
+    ])
+    assert planned_updates(cfg) == 4
+    with caplog.at_level("WARNING", logger="elsllm_rl.training.dqn_loop"):
+        train(cfg)
+    assert "target network is never refreshed" in caplog.text
+    assert "2500 updates are the paper's 10k env steps" in caplog.text
