@@ -9,7 +9,11 @@ from torchrl.objectives import HardUpdate
 from elsllm_rl.agents import dtqn
 from elsllm_rl.envs import make_env
 from elsllm_rl.training import load_config, train
-from elsllm_rl.training.dqn_loop import make_slice_buffer, planned_updates, sample_slices
+from elsllm_rl.training.dqn_loop import (
+    make_slice_buffer,
+    planned_updates,
+    sample_slices,
+)
 from elsllm_rl.training.dtqn_loss import DTQNLoss
 
 SMALL = dict(dtqn_context=6, dtqn_dim=16, dtqn_layers=1, dtqn_heads=2, dtqn_obs_embed=2, dtqn_gating="residual",
