@@ -22,6 +22,7 @@ test: setup
 bench: setup
 	$(PY) bench/belief_throughput.py
 	$(PY) bench/train_throughput.py
+	$(PY) bench/dtqn_throughput.py
 
 demo: setup
 	$(PY) scripts/demo_rollout.py
