@@ -166,7 +166,7 @@ def train_dtqn(cfg: dict) -> dict:
                     optimizer.step()
                     target_updater.step()
                     updates_done += 1
-                    losses.append(float(out["loss"]))
+                    losses.append(float(out["loss"].detach()))
                     q_means.append(float(out["q_mean"]))
             collector.update_policy_weights_()
             update_time = time.perf_counter() - t_update
