@@ -114,7 +114,7 @@ def train_dtqn(cfg: dict) -> dict:
     frames_done = 0 if state is None else state["frames"]
     env = make_training_env(cfg, cfg["num_envs"], cfg["seed"] * 1000 + start_iteration)
     agent = build_dtqn(env, SimpleNamespace(**cfg))
-    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"])
+    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg.get("dtqn_double_q", False))
     target_updater = HardUpdate(loss_module, value_network_update_interval=cfg["dtqn_target_update"])
     optimizer = torch.optim.Adam(loss_module.value_network_params.values(True, True), lr=cfg["dtqn_lr"])
     episodes = EpisodeLog()

@@ -26,6 +26,9 @@ class DTQNLoss(LossModule):
         value_network: a module writing ``action_value`` ``(B, T, A)`` from the
             observations and the mask (:class:`~elsllm_rl.modules.dtqn.DTQNSequenceQ`).
         gamma: discount.
+        double: Double Q-learning (van Hasselt et al. 2016): the online network picks the
+            next action and the target network values it, which damps the max-operator
+            overestimation of sparse-reward tasks; ``False``: ``max_a Q_target``.
     """
 
     @dataclass
@@ -44,11 +47,12 @@ class DTQNLoss(LossModule):
     value_network_params: TensorDictParams
     target_value_network_params: TensorDictParams
 
-    def __init__(self, value_network: TensorDictModuleBase, gamma: float = 0.99):
+    def __init__(self, value_network: TensorDictModuleBase, gamma: float = 0.99, double: bool = False):
         super().__init__()
         self._set_deprecated_ctor_keys()
         self.convert_to_functional(value_network, "value_network", create_target_params=True)
         self.gamma = float(gamma)
+        self.double = bool(double)
 
     def _set_deprecated_ctor_keys(self) -> None:  # no deprecated keys
         return None
@@ -65,7 +69,13 @@ class DTQNLoss(LossModule):
         nxt = tensordict.get("next")
         following = TensorDict({obs_key: nxt.get(obs_key), keys.mask: mask}, batch_size=tensordict.batch_size)
         with torch.no_grad(), self.target_value_network_params.to_module(self.value_network, preserve_module_state=False):
-            q_next = self.value_network(following).get(keys.action_value).max(-1).values
+            q_next_all = self.value_network(following.clone(False)).get(keys.action_value)
+        if self.double:
+            with torch.no_grad(), self.value_network_params.to_module(self.value_network, preserve_module_state=False):
+                pick = self.value_network(following.clone(False)).get(keys.action_value).argmax(-1, keepdim=True)
+            q_next = q_next_all.gather(-1, pick).squeeze(-1)
+        else:
+            q_next = q_next_all.max(-1).values
         reward = nxt.get(keys.reward).reshape(q_taken.shape)
         terminated = nxt.get(keys.terminated).reshape(q_taken.shape).to(q_next.dtype)
         target = reward + self.gamma * (1.0 - terminated) * q_next

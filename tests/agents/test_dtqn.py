@@ -134,3 +134,30 @@ def test_a_target_interval_the_run_never_reaches_is_warned(tmp_path, caplog):
         train(cfg)
     assert "target network is never refreshed" in caplog.text
     assert "2500 updates are the paper's 10k env steps" in caplog.text
+
+
+
+def test_double_q_targets_value_the_online_argmax_with_the_target_network():
+    env, agent, _ = _env_and_agent(num_envs=2)
+    data = env.rollout(5, agent.policy, break_when_any_done=False)  # [2, 5]
+    mask = torch.ones(data.shape, dtype=torch.bool)
+    data.set(("collector", "mask"), mask)
+    torch.manual_seed(1)
+    losses = {double: DTQNLoss(agent.sequence_q, gamma=0.9, double=double) for double in (False, True)}
+    with torch.no_grad():  # the same target parameters in both, different from the online ones
+        noisy = [p + 0.1 * torch.randn_like(p) for p in losses[False].target_value_network_params.values(True, True)]
+        for loss in losses.values():
+            for p, q in zip(loss.target_value_network_params.values(True, True), noisy):
+                p.copy_(q)
+        nxt_obs = data["next", "observation"]
+        online_next = agent.net(nxt_obs, mask)
+        with losses[True].target_value_network_params.to_module(losses[True].value_network):
+            target_next = losses[True].value_network.net(nxt_obs, mask)
+        q_taken = agent.net(data["observation"], mask).gather(-1, data["action"].long().unsqueeze(-1)).squeeze(-1)
+    assert not torch.equal(online_next.argmax(-1), target_next.argmax(-1)), "the networks must disagree somewhere"
+    reward = data["next", "reward"].reshape(mask.shape)
+    alive = 1.0 - data["next", "terminated"].reshape(mask.shape).float()
+    for double, q_next in ((True, target_next.gather(-1, online_next.argmax(-1, keepdim=True)).squeeze(-1)),
+                           (False, target_next.max(-1).values)):
+        expected = ((q_taken - (reward + 0.9 * alive * q_next)) ** 2).mean()
+        torch.testing.assert_close(losses[double](data.clone())["loss"].detach(), expected)
