@@ -92,7 +92,9 @@ def train_dtqn(cfg: dict) -> dict:
     2 layers, 8 heads, d_model 128, Adam 3e-4, 32 slices a batch, a 500k-step buffer, a
     hard target update every 10k updates, epsilon 1.0 -> 0.1 over the first 10% of the
     frames, 50k random steps first, one update per environment step, gradient clip 1.0.
-    The replay buffer is not checkpointed: a resumed run refills it (without a second
+    Targets are Double Q-learning's (``dtqn_double_q=true``): with the plain
+    ``max_a Q_target`` the sparse-reward MiniGrid runs of ``docs/results`` overestimated
+    every value and never learned. The replay buffer is not checkpointed: a resumed run refills it (without a second
     random prefill).
     """
     from elsllm_rl.training.ppo_loop import make_training_env
@@ -114,7 +116,7 @@ def train_dtqn(cfg: dict) -> dict:
     frames_done = 0 if state is None else state["frames"]
     env = make_training_env(cfg, cfg["num_envs"], cfg["seed"] * 1000 + start_iteration)
     agent = build_dtqn(env, SimpleNamespace(**cfg))
-    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg.get("dtqn_double_q", False))
+    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"])
     target_updater = HardUpdate(loss_module, value_network_update_interval=cfg["dtqn_target_update"])
     optimizer = torch.optim.Adam(loss_module.value_network_params.values(True, True), lr=cfg["dtqn_lr"])
     episodes = EpisodeLog()

@@ -63,7 +63,7 @@ dtqn_eps_fraction: 0.1   # epsilon decays over this fraction of total_frames
 dtqn_prefill: 50000      # random steps before learning starts
 dtqn_updates_per_step: 1.0  # gradient updates per environment step
 dtqn_grad_clip: 1.0
-dtqn_double_q: false     # true: Double Q-learning targets (online argmax, target value)
+dtqn_double_q: true      # Double Q-learning targets (online argmax, target value); false: max_a Q_target, which overestimates and did not learn here (docs/results)
 
 # --- run directory, logging, checkpoints
 run_dir: null            # default: runs/<agent>_<env>_s<seed>
