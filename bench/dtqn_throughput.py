@@ -26,10 +26,11 @@ UPDATES_PER_ROUND = 32
 def measure(ratio: float, obs_mode: str, iterations: int, warmup: int) -> tuple[float, float]:
     """(frames/s, seconds per update) of DTQN at ``dtqn_updates_per_step=ratio``."""
     rollout = max(1, round(UPDATES_PER_ROUND / ratio / NUM_ENVS))
+    frames = NUM_ENVS * rollout  # per round
     with tempfile.TemporaryDirectory() as tmp:
         cfg = load_config([
             "agent=dtqn", "env=DoorKey-5x5", f"env_options={{obs_mode: {obs_mode}}}", f"num_envs={NUM_ENVS}",
-            f"rollout_len={rollout}", f"total_frames={NUM_ENVS * rollout * (iterations + warmup)}",
+            f"rollout_len={rollout}", f"total_frames={frames * (iterations + warmup)}",
             "dtqn_prefill=0", f"dtqn_updates_per_step={ratio}", f"run_dir={tmp}/run", "progress=false",
             "checkpoint_every=1000",
         ])
@@ -38,8 +39,8 @@ def measure(ratio: float, obs_mode: str, iterations: int, warmup: int) -> tuple[
             rows = list(csv.DictReader(f))[warmup:]
     collect = sum(float(r["time_collect"]) for r in rows)
     update = sum(float(r["time_update"]) for r in rows)
-    updates = sum(int(NUM_ENVS * rollout * ratio) for _ in rows)
-    return NUM_ENVS * rollout * len(rows) / (collect + update), update / max(updates, 1)
+    updates = len(rows) * int(frames * ratio)
+    return frames * len(rows) / (collect + update), update / max(updates, 1)
 
 
 def main() -> None:

@@ -94,8 +94,8 @@ def train_dtqn(cfg: dict) -> dict:
     frames, 50k random steps first, one update per environment step, gradient clip 1.0.
     Targets are Double Q-learning's (``dtqn_double_q=true``): with the plain
     ``max_a Q_target`` the sparse-reward MiniGrid runs of ``docs/results`` overestimated
-    every value and never learned. The replay buffer is not checkpointed: a resumed run refills it (without a second
-    random prefill).
+    every value and never learned. The replay buffer is not checkpointed: a resumed run
+    refills it (without a second random prefill).
     """
     from elsllm_rl.training.ppo_loop import make_training_env
 
@@ -104,11 +104,11 @@ def train_dtqn(cfg: dict) -> dict:
         raise ValueError("dtqn updates once per environment step from one process: use num_workers=1")
     torch.set_num_threads(int(cfg.get("threads") or os.cpu_count() or 1))
     torch.manual_seed(cfg["seed"])
-    if planned_updates(cfg) < cfg["dtqn_target_update"]:
+    if (updates := planned_updates(cfg)) < cfg["dtqn_target_update"]:
         logger.warning(
             "dtqn_target_update=%d updates, but this run makes only %d: the target network is never refreshed "
             "(with dtqn_updates_per_step=%g, %d updates are the paper's 10k env steps)",
-            cfg["dtqn_target_update"], planned_updates(cfg), cfg["dtqn_updates_per_step"],
+            cfg["dtqn_target_update"], updates, cfg["dtqn_updates_per_step"],
             max(1, round(10_000 * cfg["dtqn_updates_per_step"])),
         )
 

@@ -136,7 +136,6 @@ def test_a_target_interval_the_run_never_reaches_is_warned(tmp_path, caplog):
     assert "2500 updates are the paper's 10k env steps" in caplog.text
 
 
-
 def test_double_q_targets_value_the_online_argmax_with_the_target_network():
     env, agent, _ = _env_and_agent(num_envs=2)
     data = env.rollout(5, agent.policy, break_when_any_done=False)  # [2, 5]
