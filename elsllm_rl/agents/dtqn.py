@@ -39,11 +39,15 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
         shape, low, high, n_actions, context=cfg.dtqn_context, dim=cfg.dtqn_dim,
         layers=cfg.dtqn_layers, heads=cfg.dtqn_heads, obs_embed=cfg.dtqn_obs_embed, gating=cfg.dtqn_gating,
     )
+    # epsilon anneals over the learning frames (after the random prefill), so a short run
+    # does not spend its whole schedule during the prefill; the training loop steps it
+    # only past dtqn_prefill
+    learning_frames = max(cfg.total_frames - cfg.dtqn_prefill, 1)
     exploration = EGreedyModule(
         action_spec,
         eps_init=cfg.dtqn_eps_start,
         eps_end=cfg.dtqn_eps_end,
-        annealing_num_steps=max(1, int(cfg.dtqn_eps_fraction * cfg.total_frames)),
+        annealing_num_steps=max(1, int(cfg.dtqn_eps_fraction * learning_frames)),
     )
     policy = TensorDictSequential(
         DTQNContextActor(net),

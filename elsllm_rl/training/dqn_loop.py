@@ -27,7 +27,7 @@ from elsllm_rl.training.run_files import (
     write_summary,
 )
 
-__all__ = ["make_slice_buffer", "planned_updates", "sample_slices", "slice_mask", "train_dtqn"]
+__all__ = ["exploration_frames", "make_slice_buffer", "planned_updates", "sample_slices", "slice_mask", "train_dtqn"]
 
 logger = logging.getLogger(__name__)
 
@@ -85,13 +85,24 @@ def planned_updates(cfg: dict) -> int:
     return int(max(cfg["total_frames"] - cfg["dtqn_prefill"], 0) * cfg["dtqn_updates_per_step"])
 
 
+def exploration_frames(frames_before: int, frames_after: int, prefill: int) -> int:
+    """Frames of ``(frames_before, frames_after]`` past the random prefill: the steps that
+    advance epsilon's schedule (the prefill's actions are random whatever epsilon is).
+
+    Examples:
+        >>> exploration_frames(0, 512, 1000), exploration_frames(768, 1280, 1000), exploration_frames(2000, 2512, 1000)
+        (0, 280, 512)
+    """
+    return max(frames_after - max(frames_before, prefill), 0)
+
+
 def train_dtqn(cfg: dict) -> dict:
     """Trains DTQN on ``cfg["env"]``; writes the same run files as the PPO agents.
 
     Defaults follow DTQN's paper and code (``dtqn_*`` keys of train.yaml): context 50,
     2 layers, 8 heads, d_model 128, Adam 3e-4, 32 slices a batch, a 500k-step buffer, a
     hard target update every 10k updates, epsilon 1.0 -> 0.1 over the first 10% of the
-    frames, 50k random steps first, one update per environment step, gradient clip 1.0.
+    frames that follow the 50k random steps, one update per environment step, gradient clip 1.0.
     Targets are Double Q-learning's (``dtqn_double_q=true``): with the plain
     ``max_a Q_target`` the sparse-reward MiniGrid runs of ``docs/results`` overestimated
     every value and never learned. The replay buffer is not checkpointed: a resumed run
@@ -124,7 +135,7 @@ def train_dtqn(cfg: dict) -> dict:
         loss_module.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         episodes.load_state_dict(state["episodes"])
-        agent.exploration.step(frames_done)
+        agent.exploration.step(exploration_frames(0, frames_done, cfg["dtqn_prefill"]))
         set_rng_states(state["rng"])
     buffer = make_slice_buffer(cfg["dtqn_buffer"], cfg["dtqn_context"], cfg["dtqn_batch"])
 
@@ -157,7 +168,7 @@ def train_dtqn(cfg: dict) -> dict:
             flat = data.reshape(-1)
             flat.set("episode_step", flat.get("episode_length").reshape(-1))  # the slice sampler's step key
             buffer.extend(flat.select(*_STORED))
-            agent.exploration.step(data.numel())
+            agent.exploration.step(exploration_frames(frames_done - data.numel(), frames_done, cfg["dtqn_prefill"]))
             losses, q_means = [], []
             if frames_done >= cfg["dtqn_prefill"]:
                 for _ in range(int(data.numel() * cfg["dtqn_updates_per_step"])):

@@ -59,7 +59,7 @@ dtqn_buffer: 500000      # replay capacity in steps
 dtqn_target_update: 10000  # gradient updates between hard target-network copies (10k env steps at 1 update per step; scale with dtqn_updates_per_step)
 dtqn_eps_start: 1.0
 dtqn_eps_end: 0.1
-dtqn_eps_fraction: 0.1   # epsilon decays over this fraction of total_frames
+dtqn_eps_fraction: 0.1   # epsilon decays over this fraction of the frames after dtqn_prefill
 dtqn_prefill: 50000      # random steps before learning starts
 dtqn_updates_per_step: 1.0  # gradient updates per environment step
 dtqn_grad_clip: 1.0

@@ -10,6 +10,7 @@ from elsllm_rl.agents import dtqn
 from elsllm_rl.envs import make_env
 from elsllm_rl.training import load_config, train
 from elsllm_rl.training.dqn_loop import (
+    exploration_frames,
     make_slice_buffer,
     planned_updates,
     sample_slices,
@@ -17,7 +18,7 @@ from elsllm_rl.training.dqn_loop import (
 from elsllm_rl.training.dtqn_loss import DTQNLoss
 
 SMALL = dict(dtqn_context=6, dtqn_dim=16, dtqn_layers=1, dtqn_heads=2, dtqn_obs_embed=2, dtqn_gating="residual",
-             dtqn_eps_start=1.0, dtqn_eps_end=0.1, dtqn_eps_fraction=0.1, total_frames=1000)
+             dtqn_eps_start=1.0, dtqn_eps_end=0.1, dtqn_eps_fraction=0.1, total_frames=1000, dtqn_prefill=0)
 
 
 def _env_and_agent(num_envs=3, **kw):
@@ -52,6 +53,15 @@ def test_epsilon_schedule():
     torch.testing.assert_close(float(eps.eps), 0.55, atol=1e-6, rtol=0)
     eps.step(500)
     assert abs(float(eps.eps) - 0.1) < 1e-6
+
+
+def test_epsilon_anneals_over_the_frames_after_the_prefill():
+    _, agent, _ = _env_and_agent(total_frames=1200, dtqn_prefill=200)
+    eps = agent.exploration
+    eps.step(exploration_frames(0, 200, 200))  # the prefill leaves epsilon at its start
+    assert float(eps.eps) == 1.0
+    eps.step(exploration_frames(200, 250, 200))  # half of the 10% of the 1000 learning frames
+    torch.testing.assert_close(float(eps.eps), 0.55, atol=1e-6, rtol=0)
 
 
 def test_target_network_is_copied_every_interval():
@@ -113,8 +123,11 @@ def test_dtqn_trains_and_writes_the_run_files(tmp_path):
     assert summary["frames"] == 96
     rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
     header = rows[0].split(",")
-    last = dict(zip(header, rows[-1].split(",")))
+    table = [dict(zip(header, row.split(","))) for row in rows[1:]]
+    last = table[-1]
     assert float(last["loss_objective"]) >= 0 and float(last["epsilon"]) < 1.0
+    # the random prefill (32 frames, two 16-frame batches) does not advance epsilon
+    assert [float(r["epsilon"]) for r in table if int(r["frames"]) <= 32] == [1.0, 1.0]
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["agent"] == "dtqn"
     resumed = load_config([*[f"{k}" for k in [
         "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
