@@ -17,8 +17,9 @@ from elsllm_rl.training.dqn_loop import (
 )
 from elsllm_rl.training.dtqn_loss import DTQNLoss
 
-SMALL = dict(dtqn_context=6, dtqn_dim=16, dtqn_layers=1, dtqn_heads=2, dtqn_obs_embed=2, dtqn_gating="residual",
-             dtqn_eps_start=1.0, dtqn_eps_end=0.1, dtqn_eps_fraction=0.1, total_frames=1000, dtqn_prefill=0)
+SMALL = {"dtqn_context": 6, "dtqn_dim": 16, "dtqn_layers": 1, "dtqn_heads": 2, "dtqn_obs_embed": 2,
+         "dtqn_gating": "residual", "dtqn_eps_start": 1.0, "dtqn_eps_end": 0.1, "dtqn_eps_fraction": 0.1,
+         "total_frames": 1000, "dtqn_prefill": 0}
 
 
 def _env_and_agent(num_envs=3, **kw):
@@ -65,7 +66,7 @@ def test_epsilon_anneals_over_the_frames_after_the_prefill():
 
 
 def test_target_network_is_copied_every_interval():
-    env, agent, _ = _env_and_agent()
+    _, agent, _ = _env_and_agent()
     loss = DTQNLoss(agent.sequence_q)
     updater = HardUpdate(loss, value_network_update_interval=3)
     pairs = [
