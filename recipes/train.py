@@ -8,13 +8,21 @@ Every key of recipes/configs/train.yaml can be overridden as key=value; per-task
 defaults (HELM's MiniGrid settings) come from recipes/configs/tasks.yaml. The run
 directory (default runs/<agent>_<env>_s<seed>) receives metrics.csv, checkpoint.pt,
 config.json, summary.json and curves.png; resume=<run dir> continues a stopped run.
+
+A bad argument (unknown key, agent or env id, a bad value, a YAML slip, a missing LM
+directory, a resume from another config) ends with one line on stderr naming the
+problem and exit code 2; --debug (or ELSLLM_DEBUG=1) shows the traceback instead.
 """
 from __future__ import annotations
 
 import logging
+import os
 import sys
 
 from elsllm_rl.training import load_config, train
+
+#: errors that come from what the user asked for: one line, not a traceback
+USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, ImportError)
 
 
 def main(argv: list[str]) -> int:
@@ -22,13 +30,21 @@ def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help") for a in argv):
         print(__doc__)
         return 0
+    debug = "--debug" in argv or os.environ.get("ELSLLM_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
     try:
         cfg = load_config(argv)
-    except ValueError as err:
-        print(f"train.py: {err}", file=sys.stderr)
+        print("config: " + " ".join(f"{k}={v}" for k, v in sorted(cfg.items())), flush=True)
+        summary = train(cfg)
+    except USER_ERRORS as err:
+        if debug:
+            raise
+        message = " ".join(str(err).split())
+        print(f"train.py: error: {message}", file=sys.stderr)
         return 2
-    print("config: " + " ".join(f"{k}={v}" for k, v in sorted(cfg.items())), flush=True)
-    summary = train(cfg)
+    except KeyboardInterrupt:
+        print("train.py: interrupted; resume=<run dir> continues from its last checkpoint", file=sys.stderr)
+        return 130
     if summary["final_episodes"]:
         print(
             f"final ({summary['final_window']} frames window, {summary['final_episodes']} episodes): "

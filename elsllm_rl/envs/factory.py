@@ -8,13 +8,18 @@ import torch
 from torchrl.envs import EnvBase, ParallelEnv, TransformedEnv
 
 from elsllm_rl.envs.gymnasium_batch import GymnasiumBatchEnv
-from elsllm_rl.envs.minigrid import MINIGRID_OBS_MODES, MINIGRID_TASKS, make_minigrid, minigrid_observation_range
+from elsllm_rl.envs.minigrid import (
+    MINIGRID_OBS_MODES,
+    MINIGRID_TASKS,
+    make_minigrid,
+    minigrid_observation_range,
+)
 from elsllm_rl.envs.procgen import PROCGEN_TASKS, has_procgen, make_procgen
 from elsllm_rl.envs.random_maze import RandomMazeEnv
 from elsllm_rl.transforms.episode_statistics import EpisodeStatistics
 from elsllm_rl.transforms.token import ActionObservationToken
 
-__all__ = ["EnvInfo", "make_env", "resolve_env_id", "list_env_ids", "RANDOM_MAZE_ID"]
+__all__ = ["EnvInfo", "check_env_options", "make_env", "resolve_env_id", "list_env_ids", "RANDOM_MAZE_ID"]
 
 RANDOM_MAZE_ID = "elsllm/RandomMaze-v0"
 _RANDOM_MAZE_ALIASES = ("RandomMaze", "RandomMaze-v0", RANDOM_MAZE_ID)
@@ -92,6 +97,21 @@ def resolve_env_id(env_id: str) -> EnvInfo:
         f"unknown env id {env_id!r}; accepted: {', '.join(list_env_ids())} "
         "(or a full id: elsllm/RandomMaze-v0, MiniGrid-<task>-v0, procgen:<game>)"
     )
+
+
+def check_env_options(env_id: str, options: dict) -> EnvInfo:
+    """Checks ``make_env``'s options for ``env_id`` without building the env.
+
+    Raises:
+        ValueError: an unknown env id, an unknown option, or a bad ``obs_mode``.
+
+    Examples:
+        >>> check_env_options("DoorKey-5x5", {"obs_mode": "symbolic"}).short_name
+        'DoorKey-5x5'
+    """
+    info = resolve_env_id(env_id)
+    _check_options(info, options)
+    return info
 
 
 def _check_options(info: EnvInfo, options: dict) -> None:

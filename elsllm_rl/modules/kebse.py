@@ -18,7 +18,7 @@ def make_kebse(
     lm: str | os.PathLike | FrozenLanguageModel = "minilm",
     beta: float = 1.0,
     *,
-    window: int = 128,
+    window: int | None = None,
     keep: int | None = None,
     layer: int = -1,
     jlp_scale: str = "seed",
@@ -43,7 +43,7 @@ def make_kebse(
         lm: ``"minilm"``, ``"tiny"``, ``"tiny-gpt2"``, a model directory, or a built
             :class:`FrozenLanguageModel`.
         beta: Hopfield inverse temperature (``>= 0``, ``inf`` for the arg-max).
-        window: LM context bound in tokens.
+        window: LM context bound in tokens (``None``: 128, or the LM's position limit if smaller).
         keep: tokens kept at a window re-encode (default ``window // 4``).
         layer: the LM hidden state used as belief (``-1``: the last).
         jlp_scale: ``"seed"`` (variance ``(d_a+d_o)/d_emb``) or ``"jl"`` (``1/d_emb``).

@@ -6,9 +6,9 @@ from collections.abc import Sequence
 
 import yaml
 
-from elsllm_rl.envs.factory import resolve_env_id
+from elsllm_rl.envs.factory import check_env_options, resolve_env_id
 
-__all__ = ["DEFAULT_CONFIG_DIR", "default_config", "load_config", "config_fingerprint", "RUN_ONLY_KEYS"]
+__all__ = ["DEFAULT_CONFIG_DIR", "RUN_ONLY_KEYS", "config_fingerprint", "default_config", "load_config"]
 
 DEFAULT_CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "recipes" / "configs"
 
@@ -18,6 +18,16 @@ RUN_ONLY_KEYS = frozenset(
     {"total_frames", "run_dir", "resume", "checkpoint_every", "loggers", "progress", "threads", "num_workers"}
 )
 
+#: keys whose value is one of a fixed set
+_CHOICES = {
+    "encoder": ("auto", "vit"),
+    "jlp_scale": ("seed", "jl"),
+    "similarity": ("dot", "cosine"),
+    "dtqn_gating": ("residual", "gru"),
+}
+#: the extra loggers ``loggers=`` accepts (torchrl.record.loggers)
+LOGGERS = ("tensorboard", "wandb", "csv")
+
 
 def default_config(config_dir: str | pathlib.Path | None = None) -> dict:
     """The values of ``train.yaml``, before per-task defaults and overrides."""
@@ -25,8 +35,33 @@ def default_config(config_dir: str | pathlib.Path | None = None) -> dict:
     return yaml.safe_load((config_dir / "train.yaml").read_text())
 
 
-def _parse_value(text: str):
-    value = yaml.safe_load(text) if text != "" else None
+def _parse_value(key: str, text: str, default):
+    """An override's value, parsed as YAML, with the slips people make named."""
+    if text == "":
+        return None
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        problem = getattr(err, "problem", None) or "invalid YAML"
+        raise ValueError(
+            f"{key}={text!r} is not valid YAML ({problem}); write a mapping as {key}=\"{{name: value}}\" "
+            "(a space after each colon) and quote it for the shell"
+        ) from None
+    if isinstance(value, dict):
+        slips = [k for k, v in value.items() if v is None and isinstance(k, str) and ":" in k]
+        if slips:
+            fixed = ", ".join(k.replace(":", ": ", 1) for k in slips)
+            raise ValueError(
+                f"{key}={text!r}: YAML needs a space after the colon in a mapping; write {key}=\"{{{fixed}}}\""
+            )
+    # numbers YAML reads as strings (1e6) or as floats (5.0e5) where an integer is wanted
+    if isinstance(default, (int, float)) and not isinstance(default, bool) and isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    if isinstance(default, int) and not isinstance(default, bool) and isinstance(value, float) and value.is_integer():
+        value = int(value)
     return value
 
 
@@ -37,12 +72,16 @@ def load_config(
 
     ``train.yaml`` < ``tasks.yaml`` entry of the env < ``overrides`` (``key=value``
     strings, values parsed as YAML). An unknown key, a malformed override or a bad
-    value raises ``ValueError`` naming it.
+    value raises ``ValueError`` naming it and what is accepted.
 
     Examples:
-        >>> cfg = load_config(["agent=ppo", "env=Unlock", "seed=3"])
-        >>> cfg["agent"], cfg["rollout_len"], cfg["lr"]
-        ('ppo', 64, 0.0003)
+        >>> cfg = load_config(["agent=ppo", "env=Unlock", "seed=3", "total_frames=1e5"])
+        >>> cfg["agent"], cfg["rollout_len"], cfg["lr"], cfg["total_frames"]
+        ('ppo', 64, 0.0003, 100000)
+        >>> load_config(["env_options={obs_mode:symbolic}"])
+        Traceback (most recent call last):
+        ...
+        ValueError: env_options='{obs_mode:symbolic}': YAML needs a space after the colon ...
     """
     config_dir = pathlib.Path(config_dir) if config_dir is not None else DEFAULT_CONFIG_DIR
     cfg = dict(base) if base is not None else default_config(config_dir)
@@ -50,12 +89,12 @@ def load_config(
     parsed: dict = {}
     for item in overrides:
         if "=" not in item:
-            raise ValueError(f"override {item!r} is not key=value")
+            raise ValueError(f"argument {item!r} is not key=value (for example agent=ppo env=Unlock seed=1)")
         key, text = item.split("=", 1)
         key = key.strip().lstrip("+")
         if key not in cfg:
             raise ValueError(f"unknown config key {key!r}; known keys: {', '.join(sorted(cfg))}")
-        parsed[key] = _parse_value(text)
+        parsed[key] = _parse_value(key, text, cfg[key])
     env_id = parsed.get("env", cfg["env"])
     short = resolve_env_id(str(env_id)).short_name
     for key, value in (tasks.get(short) or {}).items():
@@ -67,16 +106,28 @@ def load_config(
     return cfg
 
 
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 def _validate(cfg: dict) -> None:
     from elsllm_rl.agents import AGENTS
 
     if cfg["agent"] not in AGENTS:
         raise ValueError(f"unknown agent {cfg['agent']!r}; accepted: {', '.join(AGENTS)}")
-    resolve_env_id(str(cfg["env"]))
-    positive = ["total_frames", "num_envs", "num_workers", "rollout_len", "epochs", "minibatches", "features", "window"]
+    if not isinstance(cfg["env_options"], dict):
+        raise ValueError(
+            f"env_options must be a mapping, got {cfg['env_options']!r}; "
+            'write it as env_options="{obs_mode: symbolic}"'
+        )
+    check_env_options(str(cfg["env"]), cfg["env_options"])
+    positive = ["total_frames", "num_envs", "num_workers", "rollout_len", "epochs", "minibatches", "features", "window",
+                "checkpoint_every", "final_window"]
     for key in positive:
-        if not isinstance(cfg[key], int) or cfg[key] < 1:
+        if not isinstance(cfg[key], int) or isinstance(cfg[key], bool) or cfg[key] < 1:
             raise ValueError(f"{key} must be a positive integer, got {cfg[key]!r}")
+    if cfg["window"] < 2:
+        raise ValueError(f"window must be at least 2 tokens, got {cfg['window']}")
     if cfg["num_envs"] % cfg["num_workers"]:
         raise ValueError(f"num_envs={cfg['num_envs']} must be a multiple of num_workers={cfg['num_workers']}")
     frames = cfg["num_envs"] * cfg["rollout_len"]
@@ -84,11 +135,34 @@ def _validate(cfg: dict) -> None:
         raise ValueError(f"num_envs*rollout_len={frames} must be a multiple of minibatches={cfg['minibatches']}")
     if cfg["agent"] == "lstm_ppo" and cfg["num_envs"] % cfg["minibatches"]:
         raise ValueError("lstm_ppo samples whole env sequences: num_envs must be a multiple of minibatches")
-    for key in ("lr", "gamma", "gae_lambda", "clip_eps", "vf_coef", "max_grad_norm", "beta", "helm_beta"):
-        if not isinstance(cfg[key], (int, float)) or cfg[key] < 0:
+    for key in ("lr", "gamma", "gae_lambda", "clip_eps", "vf_coef", "max_grad_norm", "beta", "helm_beta", "ent_coef",
+                "weight_decay", "dtqn_lr"):
+        if not _is_number(cfg[key]) or cfg[key] < 0:
             raise ValueError(f"{key} must be a number >= 0, got {cfg[key]!r}")
-    if not isinstance(cfg["env_options"], dict):
-        raise ValueError(f"env_options must be a mapping, got {cfg['env_options']!r}")
+    if cfg["ent_coef_final"] is not None and (not _is_number(cfg["ent_coef_final"]) or cfg["ent_coef_final"] < 0):
+        raise ValueError(f"ent_coef_final must be null or a number >= 0, got {cfg['ent_coef_final']!r}")
+    for key, accepted in _CHOICES.items():
+        if cfg[key] not in accepted:
+            raise ValueError(f"{key} must be one of {', '.join(accepted)}; got {cfg[key]!r}")
+    for key in ("lr_anneal", "progress", "lstm_skip", "dtqn_double_q"):
+        if not isinstance(cfg[key], bool):
+            raise ValueError(f"{key} must be true or false, got {cfg[key]!r}")
+    if cfg["threads"] is not None and (not isinstance(cfg["threads"], int) or cfg["threads"] < 1):
+        raise ValueError(f"threads must be null or a positive integer, got {cfg['threads']!r}")
+    loggers = cfg["loggers"]
+    if isinstance(loggers, str):
+        loggers = cfg["loggers"] = [loggers]
+    if not isinstance(loggers, list) or any(lg not in LOGGERS for lg in loggers):
+        raise ValueError(
+            f"loggers must be a list of {', '.join(LOGGERS)} (e.g. loggers=[tensorboard]), got {cfg['loggers']!r}"
+        )
+    if AGENTS[cfg["agent"]].uses_lm:
+        from elsllm_rl.modules.lm.loading import resolve_lm
+
+        try:
+            resolve_lm(cfg["lm"])
+        except (FileNotFoundError, ImportError) as err:
+            raise ValueError(str(err)) from None
 
 
 def config_fingerprint(cfg: dict) -> dict:

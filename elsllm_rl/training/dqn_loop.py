@@ -20,12 +20,15 @@ from elsllm_rl.training.dtqn_loss import DTQNLoss
 from elsllm_rl.training.run_files import (
     MetricsWriter,
     Progress,
+    close_loggers,
     extra_loggers,
     log_row,
     mean_or_nan,
     prepare_run_dir,
+    start_run_dir,
     write_summary,
 )
+from elsllm_rl.training.training_env import make_training_env
 
 __all__ = ["exploration_frames", "make_slice_buffer", "planned_updates", "sample_slices", "slice_mask", "train_dtqn"]
 
@@ -108,8 +111,6 @@ def train_dtqn(cfg: dict) -> dict:
     every value and never learned. The replay buffer is not checkpointed: a resumed run
     refills it (without a second random prefill).
     """
-    from elsllm_rl.training.ppo_loop import make_training_env
-
     run_dir, state = prepare_run_dir(cfg)
     if cfg["num_workers"] != 1:
         raise ValueError("dtqn updates once per environment step from one process: use num_workers=1")
@@ -146,6 +147,7 @@ def train_dtqn(cfg: dict) -> dict:
         env, agent.policy, frames_per_batch=frames_per_batch, total_frames=remaining or frames_per_batch,
         init_random_frames=prefill, auto_register_policy_transforms=False,
     )
+    start_run_dir(run_dir, cfg)
     metrics = MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
     extra = extra_loggers(cfg, run_dir)
     progress = Progress(cfg, frames_done, {"ret": "episode_return", "eps": "epsilon"})
@@ -206,6 +208,7 @@ def train_dtqn(cfg: dict) -> dict:
     finally:
         progress.close()
         metrics.close()
+        close_loggers(extra)
         collector.shutdown()
     return write_summary(cfg, run_dir, frames_done, episodes)
 

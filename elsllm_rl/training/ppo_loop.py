@@ -12,56 +12,42 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.envs import EnvBase
 from torchrl.modules import set_recurrent_mode
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from elsllm_rl.agents import get_agent
-from elsllm_rl.envs import make_env
 from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
 from elsllm_rl.training.checkpoint import save_checkpoint, set_rng_states
 from elsllm_rl.training.run_files import (
-    METRIC_COLUMNS,
     MetricsWriter,
     Progress,
+    close_loggers,
     extra_loggers,
     log_row,
     mean_or_nan,
     prepare_run_dir,
+    start_run_dir,
     write_summary,
 )
+from elsllm_rl.training.training_env import make_training_env
 
-__all__ = ["METRIC_COLUMNS", "make_training_env", "train"]
+__all__ = ["train_ppo"]
 
 logger = logging.getLogger(__name__)
-
-def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
-    """The env an agent trains on: ``make_env`` plus the agent's env transforms (the frozen
-    belief for ELSLLM and HELM, ``is_init`` and the recurrent-state primer for LSTM-PPO).
-    Picklable through ``functools.partial``, so collector workers build their own."""
-    env = make_env(cfg["env"], num_envs=num_envs, seed=seed, **cfg["env_options"])
-    for transform in get_agent(cfg["agent"]).env_transforms(SimpleNamespace(**cfg)):
-        env.append_transform(transform)
-    return env
-
 
 def _linear(start: float, end: float | None, progress: float) -> float:
     return start if end is None else start + (end - start) * min(max(progress, 0.0), 1.0)
 
 
-def train(cfg: dict) -> dict:
-    """Trains ``cfg["agent"]`` on ``cfg["env"]`` with PPO (DTQN: its Q-learning loop); returns the summary.
+def train_ppo(cfg: dict) -> dict:
+    """Trains ``cfg["agent"]`` on ``cfg["env"]`` with PPO; returns the summary.
 
     Writes into the run directory ``metrics.csv`` (one row per iteration),
     ``checkpoint.pt`` (every ``checkpoint_every`` iterations and at the end),
     ``config.json``, ``summary.json`` (the final-window figures) and ``curves.png``.
     ``cfg["resume"]`` names a run directory to continue from its checkpoint.
     """
-    if cfg["agent"] == "dtqn":
-        from elsllm_rl.training.dqn_loop import train_dtqn
-
-        return train_dtqn(cfg)
     run_dir, state = prepare_run_dir(cfg)
 
     workers = int(cfg["num_workers"])
@@ -136,6 +122,7 @@ def train(cfg: dict) -> dict:
             auto_register_policy_transforms=False,
             weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)},
         )
+    start_run_dir(run_dir, cfg)
     metrics = MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
     extra = extra_loggers(cfg, run_dir)
     minibatch = frames_per_batch // cfg["minibatches"]
@@ -206,6 +193,7 @@ def train(cfg: dict) -> dict:
     finally:
         progress.close()
         metrics.close()
+        close_loggers(extra)
         collector.shutdown()
 
     return write_summary(cfg, run_dir, frames_done, episodes)

@@ -11,8 +11,9 @@ from elsllm_rl.evaluation.episodes import EpisodeLog
 from elsllm_rl.training.checkpoint import load_checkpoint, write_json
 
 __all__ = [
-    "METRIC_COLUMNS", "MetricsWriter", "Progress", "default_run_dir", "extra_loggers", "log_row", "mean_or_nan",
-    "prepare_run_dir", "write_summary",
+    "METRIC_COLUMNS", "MetricsWriter", "Progress", "close_loggers", "default_run_dir", "extra_loggers", "log_row",
+    "mean_or_nan",
+    "prepare_run_dir", "start_run_dir", "write_summary",
 ]
 
 #: the columns of metrics.csv, in order
@@ -56,12 +57,24 @@ class MetricsWriter:
 
 
 def extra_loggers(cfg: dict, run_dir: pathlib.Path):
+    """TorchRL loggers of ``cfg["loggers"]`` writing under ``run_dir``.
+
+    ``tensorboard`` writes event files to ``run_dir/<run name>/``; ``wandb`` logs to
+    W&B under ``run_dir/wandb/`` and reads its usual variables (``WANDB_PROJECT``;
+    ``WANDB_MODE=offline`` keeps the run on disk for a later ``wandb sync``).
+    """
     loggers = []
     for name in cfg.get("loggers") or []:
         from torchrl.record.loggers import get_logger
 
         loggers.append(get_logger(name, logger_name=str(run_dir), experiment_name=run_dir.name))
     return loggers
+
+
+def close_loggers(loggers) -> None:
+    """Flushes and closes the extra loggers (a W&B run is finished)."""
+    for lg in loggers:
+        lg.close()
 
 
 def log_row(loggers, row: dict, frames: int) -> None:
@@ -98,8 +111,11 @@ def write_summary(cfg: dict, run_dir: pathlib.Path, frames: int, episodes: Episo
 def prepare_run_dir(cfg: dict) -> tuple[pathlib.Path, dict | None]:
     """The run directory and, with ``resume=``, the checkpoint to continue from.
 
-    A directory that already holds a checkpoint is never overwritten: starting a new run
-    there raises ``FileExistsError`` (pass ``resume=`` to continue it).
+    Reads only: nothing is written until :func:`start_run_dir`, which a loop calls once
+    its env and networks are built, so a run that fails to start leaves an existing
+    directory as it was. A directory that already holds a checkpoint is never
+    overwritten: starting a new run there raises ``FileExistsError`` (pass ``resume=``
+    to continue it).
     """
     resume = cfg.get("resume")
     run_dir = pathlib.Path(resume or cfg.get("run_dir") or default_run_dir(cfg))
@@ -108,9 +124,13 @@ def prepare_run_dir(cfg: dict) -> tuple[pathlib.Path, dict | None]:
         raise FileExistsError(
             f"{run_dir} already holds a run; pass resume={run_dir} to continue it or choose another run_dir"
         )
+    return run_dir, state
+
+
+def start_run_dir(run_dir: pathlib.Path, cfg: dict) -> None:
+    """Creates the run directory and writes its ``config.json``."""
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json(run_dir / "config.json", cfg)
-    return run_dir, state
 
 
 class Progress:

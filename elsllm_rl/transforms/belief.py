@@ -16,6 +16,7 @@ from elsllm_rl.modules.hopfield import _check_beta
 from elsllm_rl.modules.jlp import JohnsonLindenstraussProjection
 from elsllm_rl.modules.kebse import make_kebse
 from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+from elsllm_rl.transforms.token import missing_key_error
 
 __all__ = ["BeliefTransform"]
 
@@ -37,7 +38,8 @@ class BeliefTransform(Transform):
         lm: ``"minilm"`` (the embedded pre-trained MiniLM, default), ``"tiny"``,
             ``"tiny-gpt2"`` or a Hugging Face model directory.
         beta: Hopfield inverse temperature (``>= 0``; ``float("inf")`` for the arg-max row).
-        window: LM context bound in tokens (default 128).
+        window: LM context bound in tokens; ``None`` (default): 128, or the LM's
+            position limit if smaller. An explicit window beyond the limit is an error.
         in_keys: ``[token_key]``, default ``["token"]``.
         out_keys: ``[belief_key]``, default ``["belief"]``.
         token_dim: ``d_a + d_o``; read from the parent's spec when ``None``.
@@ -59,7 +61,7 @@ class BeliefTransform(Transform):
         self,
         lm: str | os.PathLike = "minilm",
         beta: float = 1.0,
-        window: int = 128,
+        window: int | None = None,
         *,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
@@ -119,6 +121,11 @@ class BeliefTransform(Transform):
     def _run(self, token: torch.Tensor, rows: torch.Tensor | None, is_init: torch.Tensor | None) -> torch.Tensor:
         if token.shape[-1] != self._token_dim:
             raise ValueError(f"BeliefTransform expects tokens of size {self._token_dim}, got {token.shape[-1]}")
+        if not bool(torch.isfinite(token).all()):
+            raise ValueError(
+                f"BeliefTransform: the token {self.in_keys[0]!r} holds non-finite values (NaN or inf); "
+                "they would make every later belief of the episode NaN"
+            )
         n = token.shape[0]
         td = TensorDict({"token": token}, batch_size=[n])
         if rows is not None:
@@ -129,7 +136,7 @@ class BeliefTransform(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch_shape = tensordict_reset.batch_size
-        token = tensordict_reset.get(self.in_keys[0])
+        token = self._token(tensordict_reset)
         if self.kebse is None:
             self._build(token.shape[-1])
         token = token.reshape(-1, token.shape[-1])
@@ -148,7 +155,7 @@ class BeliefTransform(Transform):
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         batch_shape = next_tensordict.batch_size
-        token = next_tensordict.get(self.in_keys[0])
+        token = self._token(next_tensordict)
         self._belief = self._run(token.reshape(-1, token.shape[-1]), None, None)
         next_tensordict.set(self.out_keys[0], self._belief.reshape(*batch_shape, -1).clone())
         return next_tensordict
@@ -158,7 +165,21 @@ class BeliefTransform(Transform):
 
     forward = _call
 
+    def _missing_token(self, keys) -> KeyError:
+        return missing_key_error(
+            "BeliefTransform", "token", self.in_keys[0], keys,
+            "in_keys=[<key>], or append ActionObservationToken() before it",
+        )
+
+    def _token(self, tensordict: TensorDictBase) -> torch.Tensor:
+        token = tensordict.get(self.in_keys[0], None)
+        if token is None:
+            raise self._missing_token(tensordict.keys(True, True))
+        return token
+
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        if self.in_keys[0] not in observation_spec.keys(True, True):
+            raise self._missing_token(observation_spec.keys(True, True))
         token_spec = observation_spec[self.in_keys[0]]
         self._build(int(token_spec.shape[-1]))
         observation_spec[self.out_keys[0]] = Unbounded(

@@ -10,7 +10,32 @@ from torchrl.data import Categorical, Composite, OneHot, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
-__all__ = ["ActionObservationToken"]
+__all__ = ["ActionObservationToken", "MissingKeyError", "OBS_SCALINGS"]
+
+#: the observation scalings ``ActionObservationToken(obs_scaling=...)`` accepts
+OBS_SCALINGS = ("auto", "bounds", "none")
+
+
+class MissingKeyError(KeyError):
+    """A transform's in_key is not among its parent env's keys (the message says which are)."""
+
+    def __str__(self) -> str:  # KeyError would print the message quoted
+        return str(self.args[0])
+
+
+def missing_key_error(transform: str, role: str, key: NestedKey, available, argument: str) -> MissingKeyError:
+    """The error of a transform whose ``key`` is missing from its parent's spec.
+
+    ``argument`` is the argument to pass, with ``<key>`` standing for the key to read;
+    when the parent has exactly one key, it is filled in.
+    """
+    available = list(available)
+    keys = ", ".join(repr(k) for k in available)
+    argument = argument.replace("<key>", repr(available[0]) if len(available) == 1 else f"<{role} key>")
+    return MissingKeyError(
+        f"{transform} reads the {role} from {key!r}, but the parent env has no such key (it has: {keys}); "
+        f"pass {argument}"
+    )
 
 
 class ActionObservationToken(Transform):
@@ -35,6 +60,9 @@ class ActionObservationToken(Transform):
             action spec.
         obs_low: lower bound used for scaling; defaults to the observation spec's.
         obs_high: upper bound used for scaling; defaults to the observation spec's.
+        obs_scaling: ``"auto"`` (default: scale the values with finite bounds, pass the
+            others through), ``"bounds"`` (every value must have finite bounds, else
+            ``ValueError``) or ``"none"`` (the raw observation).
         include_action: ``False`` leaves the action part out (``x_t = flat(o_t)``), the
             observation-only tokens of HELM.
 
@@ -48,6 +76,13 @@ class ActionObservationToken(Transform):
         torch.Size([154])
         >>> bool(td["token"][:7].eq(0).all())
         True
+
+        Any TorchRL env with a discrete action works, with its own keys:
+
+        >>> from torchrl.envs import GymEnv
+        >>> env = TransformedEnv(GymEnv("CartPole-v1"), ActionObservationToken())
+        >>> env.reset()["token"].shape  # 2 actions + 4 unbounded floats, passed through
+        torch.Size([6])
     """
 
     def __init__(
@@ -59,6 +94,7 @@ class ActionObservationToken(Transform):
         obs_low: torch.Tensor | float | None = None,
         obs_high: torch.Tensor | float | None = None,
         include_action: bool = True,
+        obs_scaling: str = "auto",
     ):
         in_keys = ["action", "observation"] if in_keys is None else list(in_keys)
         out_keys = ["token"] if out_keys is None else list(out_keys)
@@ -70,8 +106,11 @@ class ActionObservationToken(Transform):
         super().__init__(in_keys=in_keys, out_keys=out_keys)
         if num_actions is not None and num_actions < 1:
             raise ValueError(f"num_actions must be >= 1, got {num_actions}")
+        if obs_scaling not in OBS_SCALINGS:
+            raise ValueError(f"obs_scaling must be one of {OBS_SCALINGS}, got {obs_scaling!r}")
         self._num_actions = num_actions
         self.include_action = include_action
+        self.obs_scaling = obs_scaling
         self._obs_low = obs_low
         self._obs_high = obs_high
         self._offset: torch.Tensor | None = None
@@ -101,7 +140,13 @@ class ActionObservationToken(Transform):
                     "ActionObservationToken: num_actions is unknown; pass it or attach the "
                     "transform to an env"
                 )
-            spec = parent.full_action_spec[self.action_key]
+            action_spec = parent.full_action_spec
+            if self.action_key not in action_spec.keys(True, True):
+                raise missing_key_error(
+                    "ActionObservationToken", "action", self.action_key, action_spec.keys(True, True),
+                    f"in_keys=[<key>, {self.observation_key!r}]",
+                )
+            spec = action_spec[self.action_key]
             if isinstance(spec, (Categorical, OneHot)):
                 self._num_actions = int(spec.space.n)
             else:
@@ -114,39 +159,62 @@ class ActionObservationToken(Transform):
         parent = self.parent
         if parent is None:
             raise RuntimeError("ActionObservationToken must be attached to an env")
-        return parent.full_observation_spec[self.observation_key]
+        return self._observation_spec(parent.full_observation_spec)
+
+    def _observation_spec(self, observation_spec: Composite) -> TensorSpec:
+        if self.observation_key not in observation_spec.keys(True, True):
+            raise missing_key_error(
+                "ActionObservationToken", "observation", self.observation_key, observation_spec.keys(True, True),
+                f"in_keys=[{self.action_key!r}, <key>]",
+            )
+        return observation_spec[self.observation_key]
 
     def _obs_event_shape(self, obs_spec: TensorSpec) -> torch.Size:
         batch_dims = len(self.parent.batch_size)
         return obs_spec.shape[batch_dims:]
 
     def _scaling(self, obs_spec: TensorSpec | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """(offset, scale) with ``scaled = (obs - offset) * scale``, flattened per env."""
+        """(offset, scale) with ``scaled = (obs - offset) * scale``, flattened per env.
+
+        Values without finite bounds get offset 0 and scale 1 (``"auto"``), and so do all
+        values with ``"none"``.
+        """
         if self._scale is None:
             obs_spec = self._observation_spec_of_parent() if obs_spec is None else obs_spec
             event = self._obs_event_shape(obs_spec)
-            def bound(given, name):
+            size = int(event.numel())
+            if self.obs_scaling == "none":
+                self._offset, self._scale = torch.zeros(size), torch.ones(size)
+                return self._offset, self._scale
+
+            def bound(given, name, fill):
                 if given is not None:
                     return torch.as_tensor(given, dtype=torch.float32).expand(event)
-                space = getattr(obs_spec, "space", None)
-                value = getattr(space, name, None)
-                if value is None:
-                    raise ValueError(
-                        "ActionObservationToken: the observation spec has no bounds; pass obs_low and obs_high"
-                    )
+                value = getattr(getattr(obs_spec, "space", None), name, None)
+                if value is None:  # an Unbounded spec
+                    return torch.full(event, fill)
                 value = value.to(torch.float32)
                 # spec bounds carry the batch dims: take env 0's
                 while value.ndim > len(event):
                     value = value[0]
                 return value.expand(event)
 
-            low = bound(self._obs_low, "low").reshape(-1)
-            high = bound(self._obs_high, "high").reshape(-1)
+            low = bound(self._obs_low, "low", -float("inf")).reshape(-1)
+            high = bound(self._obs_high, "high", float("inf")).reshape(-1)
+            finite = torch.isfinite(low) & torch.isfinite(high)
+            if self.obs_scaling == "bounds" and not bool(finite.all()):
+                raise ValueError(
+                    f"ActionObservationToken(obs_scaling='bounds'): {int((~finite).sum())} of the {size} values of "
+                    f"{self.observation_key!r} have no finite bounds; pass obs_low and obs_high, or use "
+                    "obs_scaling='auto' (pass them through) or 'none'"
+                )
             span = high - low
-            if (span <= 0).any():
-                raise ValueError("ActionObservationToken: observation high must exceed low everywhere")
-            self._offset = low.clone()
-            self._scale = 1.0 / span
+            if bool((finite & (span <= 0)).any()):
+                raise ValueError(
+                    f"ActionObservationToken: the bounds of {self.observation_key!r} must have high > low everywhere"
+                )
+            self._offset = torch.where(finite, low, torch.zeros_like(low))
+            self._scale = torch.where(finite, 1.0 / span, torch.ones_like(span))
         return self._offset, self._scale
 
     @property
@@ -163,6 +231,11 @@ class ActionObservationToken(Transform):
         batch_shape = last_action.shape[:-1]
         flat = obs.reshape(*batch_shape, -1).to(torch.float32)
         flat = (flat - offset) * scale
+        if not bool(torch.isfinite(flat).all()):
+            raise ValueError(
+                f"ActionObservationToken: the observation {self.observation_key!r} holds non-finite values "
+                "(NaN or inf); the token would poison the belief"
+            )
         if not self.include_action:
             return flat
         return torch.cat([last_action, flat], dim=-1)
@@ -201,7 +274,7 @@ class ActionObservationToken(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         parent = self.parent
-        obs_spec = observation_spec[self.observation_key]
+        obs_spec = self._observation_spec(observation_spec)
         self._scaling(obs_spec)
         d = self._token_size(obs_spec)
         observation_spec[self.token_key] = Unbounded(

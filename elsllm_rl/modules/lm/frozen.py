@@ -1,6 +1,7 @@
 """The frozen LM as a TensorDictModule with per-env incremental state."""
 from __future__ import annotations
 
+import logging
 import os
 
 import torch
@@ -11,7 +12,12 @@ from tensordict.utils import NestedKey
 from elsllm_rl.modules.lm.incremental import IncrementalTransformer, TransformerWeights
 from elsllm_rl.modules.lm.loading import load_hf_model
 
-__all__ = ["FrozenLanguageModel"]
+__all__ = ["DEFAULT_WINDOW", "FrozenLanguageModel"]
+
+logger = logging.getLogger(__name__)
+
+#: the context bound used when none is given (clamped to the model's position limit)
+DEFAULT_WINDOW = 128
 
 
 class FrozenLanguageModel(TensorDictModuleBase):
@@ -34,7 +40,9 @@ class FrozenLanguageModel(TensorDictModuleBase):
 
     Args:
         lm: ``"minilm"``, ``"tiny"``, ``"tiny-gpt2"`` or a directory.
-        window: context bound ``W`` in tokens (see ``IncrementalTransformer``).
+        window: context bound ``W`` in tokens (see ``IncrementalTransformer``). ``None``
+            (default): 128, or the model's position limit if that is smaller (said in one
+            log line). An explicit window beyond the limit raises ``ValueError``.
         keep: tokens kept when the window is re-encoded (default ``W // 4``).
         layer: the hidden state used as belief (``-1``: last).
         seed: initialisation seed of the tiny configs.
@@ -58,7 +66,7 @@ class FrozenLanguageModel(TensorDictModuleBase):
     def __init__(
         self,
         lm: str | os.PathLike = "minilm",
-        window: int = 128,
+        window: int | None = None,
         keep: int | None = None,
         layer: int = -1,
         seed: int = 0,
@@ -76,7 +84,12 @@ class FrozenLanguageModel(TensorDictModuleBase):
         self.lm_name = str(lm)
         # ``model``: run this (e.g. trainable) model instead of the cached frozen one
         self.hf_model = load_hf_model(str(lm), seed) if model is None else model
-        self.kernel = IncrementalTransformer(TransformerWeights.from_hf(self.hf_model), window, keep, layer)
+        weights = TransformerWeights.from_hf(self.hf_model)
+        if window is None:
+            window = min(DEFAULT_WINDOW, weights.max_positions)
+            if window < DEFAULT_WINDOW:
+                logger.info("window=%d: the default %d exceeds %s's %d positions", window, DEFAULT_WINDOW, lm, window)
+        self.kernel = IncrementalTransformer(weights, window, keep, layer)
         self.train(False)
 
     @property

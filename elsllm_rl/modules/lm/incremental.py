@@ -165,7 +165,8 @@ class IncrementalTransformer:
             raise ValueError(f"window must be >= 2, got {window}")
         if window > weights.max_positions:
             raise ValueError(
-                f"window={window} exceeds the model's {weights.max_positions} positions"
+                f"window={window} exceeds the model's {weights.max_positions} positions; "
+                f"pass a window of at most {weights.max_positions}"
             )
         keep = max(1, window // 4) if keep is None else keep
         if not 1 <= keep < window:

@@ -16,14 +16,15 @@ logger = logging.getLogger(__name__)
 #: Hugging Face ``model_type`` values the incremental kernel implements
 SUPPORTED_MODEL_TYPES = ("bert", "roberta", "gpt2")
 
-#: the tiny random configs used by tests (``lm="tiny"`` / ``"tiny-gpt2"``)
+#: the tiny random configs used by tests (``lm="tiny"`` / ``"tiny-gpt2"``); 512 positions
+#: like MiniLM's, so that every default window fits
 TINY_CONFIGS = {
     "tiny": dict(
         model_type="bert", vocab_size=512, hidden_size=32, num_hidden_layers=2, num_attention_heads=4,
-        intermediate_size=64, max_position_embeddings=64,
+        intermediate_size=64, max_position_embeddings=512,
     ),
     "tiny-gpt2": dict(
-        model_type="gpt2", vocab_size=512, n_embd=32, n_layer=2, n_head=4, n_positions=64,
+        model_type="gpt2", vocab_size=512, n_embd=32, n_layer=2, n_head=4, n_positions=512,
     ),
 }
 

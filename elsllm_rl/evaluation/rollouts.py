@@ -1,0 +1,141 @@
+"""Episodes of a trained agent: figures over N episodes, and a GIF of one episode."""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+from elsllm_rl.evaluation.trained_agent import TrainedAgent
+
+__all__ = ["agent_view", "env_frame", "record_episode", "run_episodes"]
+
+
+def _exploration(greedy: bool) -> ExplorationType:
+    return ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+
+
+def run_episodes(env: EnvBase, policy, episodes: int, greedy: bool = True) -> dict[str, torch.Tensor]:
+    """Return, length and success of ``episodes`` complete episodes of ``policy`` on ``env``.
+
+    Every env of the batch plays the same number of episodes (``episodes`` must be a
+    multiple of the batch size), so short episodes are not over-counted by stopping at
+    the first ``episodes`` to finish. The env needs the
+    :class:`~elsllm_rl.transforms.EpisodeStatistics` entries (``make_env`` adds them).
+
+    Args:
+        env: the agent's env (``TrainedAgent.env``).
+        policy: the acting policy.
+        episodes: how many episodes in all.
+        greedy: the most likely action (``True``) or a sampled one.
+
+    Examples:
+        >>> from elsllm_rl.envs import make_env
+        >>> from torchrl.envs.utils import RandomPolicy
+        >>> env = make_env("DoorKey-5x5", num_envs=2, obs_mode="symbolic")
+        >>> out = run_episodes(env, RandomPolicy(env.action_spec), episodes=2, greedy=False)
+        >>> out["episode_return"].shape
+        torch.Size([2])
+    """
+    n = max(1, env.batch_size.numel())
+    if episodes < 1 or episodes % n:
+        raise ValueError(f"episodes={episodes} must be a positive multiple of the env batch size {n}")
+    quota = episodes // n
+    counts = torch.zeros(n, dtype=torch.long)
+    found: dict[str, list[torch.Tensor]] = {"episode_return": [], "episode_length": [], "episode_success": []}
+    with torch.no_grad(), set_exploration_type(_exploration(greedy)):
+        td = env.reset()
+        while bool((counts < quota).any()):
+            td = policy(td)
+            td, td_root = env.step_and_maybe_reset(td)
+            done = td.get(("next", "done")).reshape(n)
+            take = done & (counts < quota)
+            if bool(take.any()):
+                for key, values in found.items():
+                    values.append(td.get(("next", key)).reshape(n)[take].to(torch.float32))
+                counts += take.long()
+            td = td_root
+    return {key: torch.cat(values) for key, values in found.items()}
+
+
+def _gym_env(env: EnvBase):
+    base = env.base_env
+    return base.gym_envs[0] if hasattr(base, "gym_envs") else None
+
+
+def env_frame(env: EnvBase, observation: torch.Tensor) -> np.ndarray:
+    """An RGB picture of the whole env now: MiniGrid's full grid (the agent's view
+    highlighted), RandomMaze's whole maze; Procgen shows only its observation."""
+    gym_env = _gym_env(env)
+    unwrapped = getattr(gym_env, "unwrapped", None)
+    if unwrapped is not None and hasattr(unwrapped, "get_frame"):  # MiniGrid
+        return np.asarray(unwrapped.get_frame(highlight=True, tile_size=16))
+    if unwrapped is not None and hasattr(unwrapped, "render"):
+        frame = unwrapped.render()
+        if frame is not None:
+            return np.asarray(frame)
+    return agent_view(observation)
+
+
+def agent_view(observation: torch.Tensor) -> np.ndarray:
+    """What the agent sees, as an RGB picture: the RGB views as they are, the symbolic
+    MiniGrid grid drawn by MiniGrid's own renderer, Procgen's channels-first frame."""
+    obs = observation.detach().cpu()
+    if obs.ndim == 3 and obs.shape[0] == 3 and obs.shape[-1] != 3:  # channels first (Procgen)
+        obs = obs.permute(1, 2, 0)
+    arr = obs.numpy()
+    if arr.shape[:2] == (7, 7) and arr.shape[-1] == 3 and arr.max() <= 10:  # symbolic MiniGrid grid
+        from minigrid.core.grid import Grid
+
+        grid, visible = Grid.decode(arr.astype(np.uint8))
+        return np.asarray(grid.render(16, agent_pos=(3, 6), agent_dir=3, highlight_mask=visible))
+    return arr.astype(np.uint8)
+
+
+def _panel(frame: np.ndarray, view: np.ndarray, caption: str, height: int = 224):
+    from PIL import Image, ImageDraw
+
+    def scaled(a: np.ndarray):
+        img = Image.fromarray(a)
+        return img.resize((max(1, round(img.width * height / img.height)), height), Image.NEAREST)
+
+    left, right = scaled(frame), scaled(view)
+    gap, top = 8, 18
+    canvas = Image.new("RGB", (left.width + gap + right.width, height + top), (255, 255, 255))
+    canvas.paste(left, (0, top))
+    canvas.paste(right, (left.width + gap, top))
+    ImageDraw.Draw(canvas).text((4, 3), caption, fill=(0, 0, 0))
+    return canvas
+
+
+def record_episode(agent: TrainedAgent, path: str | pathlib.Path, greedy: bool = True, max_steps: int = 1000) -> dict:
+    """Plays one episode on ``agent.env`` (a single env) and writes it as a GIF: the whole
+    env on the left, what the agent sees on the right, step and return on top.
+
+    Returns the episode's ``return``, ``length``, ``success`` and the GIF's ``path``.
+    """
+    env, policy = agent.env, agent.policy
+    if env.batch_size.numel() > 1:
+        raise ValueError("record_episode needs an env of one env (load_trained_agent(..., num_envs=1))")
+    frames, total, step, success = [], 0.0, 0, False
+    with torch.no_grad(), set_exploration_type(_exploration(greedy)):
+        td: TensorDictBase = env.reset()
+        frames.append(_panel(env_frame(env, td["observation"]), agent_view(td["observation"]), "step 0  return 0.00"))
+        while step < max_steps:
+            td = env.step(policy(td))
+            step += 1
+            total += float(td["next", "reward"].sum())
+            nxt = td["next"]
+            caption = f"step {step}  return {total:.2f}"
+            frames.append(_panel(env_frame(env, nxt["observation"]), agent_view(nxt["observation"]), caption))
+            if bool(nxt["done"].any()):
+                success = bool(nxt.get("success", torch.zeros(1, dtype=torch.bool)).any())
+                break
+            td = step_mdp(td)
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=200, loop=0)
+    return {"return": total, "length": step, "success": success, "path": str(path)}

@@ -1,0 +1,73 @@
+"""A trained agent rebuilt from its run directory: config, env and policy with the checkpoint's weights."""
+from __future__ import annotations
+
+import pathlib
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase
+
+from elsllm_rl.agents import get_agent
+from elsllm_rl.training.checkpoint import CHECKPOINT_NAME
+from elsllm_rl.training.training_env import make_training_env
+
+__all__ = ["TrainedAgent", "load_trained_agent"]
+
+
+@dataclass
+class TrainedAgent:
+    """What :func:`load_trained_agent` returns.
+
+    Attributes:
+        config: the run's configuration (from its checkpoint).
+        env: the agent's env (its own transforms: the frozen belief, the LSTM primer...).
+        policy: the acting policy with the trained weights; it samples its action under
+            ``ExplorationType.RANDOM`` and takes the most likely one under
+            ``DETERMINISTIC`` (DTQN: epsilon-greedy vs greedy).
+        frames: the frames the checkpoint was trained for.
+    """
+
+    config: dict
+    env: EnvBase
+    policy: TensorDictModuleBase
+    frames: int
+
+
+def load_trained_agent(run_dir: str | pathlib.Path, num_envs: int = 1, seed: int = 0) -> TrainedAgent:
+    """Rebuilds the agent of ``run_dir`` from its ``checkpoint.pt`` on ``num_envs`` fresh envs.
+
+    Args:
+        run_dir: a run directory written by ``recipes/train.py``.
+        num_envs: envs of the evaluation env batch.
+        seed: seed of the evaluation envs (env ``i`` gets ``seed + i``).
+
+    Raises:
+        FileNotFoundError: no checkpoint in ``run_dir``.
+    """
+    path = pathlib.Path(run_dir) / CHECKPOINT_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"{str(run_dir)!r} holds no {CHECKPOINT_NAME}: not a run directory of recipes/train.py")
+    state = torch.load(path, weights_only=False)
+    cfg = dict(state["config"])
+    spec = get_agent(cfg["agent"])
+    env = make_training_env(cfg, num_envs, seed)
+    args = SimpleNamespace(**cfg)
+    if spec.loop == "dqn":
+        from elsllm_rl.training.dtqn_loss import DTQNLoss
+
+        agent = spec.build(env, args)
+        # the loss holds the trained parameters, shared with the acting policy
+        DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"]).load_state_dict(state["loss"])
+        agent.exploration.eps.fill_(cfg["dtqn_eps_end"])
+        policy = agent.policy
+    else:
+        net = spec.build(env, args)
+        net.operator.load_state_dict(state["policy"])
+        if net.memory is not None:
+            net.memory.load_state_dict(state["memory"], strict=False)
+            net.memory.refresh()
+        policy = net.policy
+    policy.eval()
+    return TrainedAgent(config=cfg, env=env, policy=policy, frames=int(state["frames"]))

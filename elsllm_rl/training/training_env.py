@@ -1,0 +1,31 @@
+"""The env an agent trains on: ``make_env`` plus the agent's own env transforms."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from torchrl.envs import EnvBase
+
+from elsllm_rl.agents import get_agent
+from elsllm_rl.envs import make_env
+
+__all__ = ["make_training_env"]
+
+
+def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
+    """``make_env`` plus the agent's env transforms (the frozen belief for ELSLLM and HELM,
+    ``is_init`` and the recurrent-state primer for LSTM-PPO).
+
+    Picklable through ``functools.partial``, so collector workers build their own env
+    (and their own frozen LM).
+
+    Examples:
+        >>> from elsllm_rl.training import load_config
+        >>> cfg = load_config(["agent=ppo", "env_options={obs_mode: symbolic}"])
+        >>> env = make_training_env(cfg, num_envs=2, seed=0)
+        >>> env.batch_size
+        torch.Size([2])
+    """
+    env = make_env(cfg["env"], num_envs=num_envs, seed=seed, **cfg["env_options"])
+    for transform in get_agent(cfg["agent"]).env_transforms(SimpleNamespace(**cfg)):
+        env.append_transform(transform)
+    return env
