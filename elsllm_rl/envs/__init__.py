@@ -3,13 +3,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from elsllm_rl.envs.factory import (
-    RANDOM_MAZE_ID,
-    EnvInfo,
-    list_env_ids,
-    make_env,
-    resolve_env_id,
-)
+from elsllm_rl.envs.factory import RANDOM_MAZE_ID, EnvInfo, list_env_ids, make_env, resolve_env_id
 from elsllm_rl.envs.gymnasium_batch import GymnasiumBatchEnv
 from elsllm_rl.envs.minigrid import MINIGRID_TASKS, make_minigrid
 from elsllm_rl.envs.procgen import PROCGEN_TASKS, has_procgen, make_procgen

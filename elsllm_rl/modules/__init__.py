@@ -4,11 +4,7 @@ from __future__ import annotations
 from elsllm_rl.modules.hopfield import HopfieldRetrieval
 from elsllm_rl.modules.jlp import JohnsonLindenstraussProjection, jl_failure_bound
 from elsllm_rl.modules.kebse import make_kebse
-from elsllm_rl.modules.lm import (
-    FrozenLanguageModel,
-    IncrementalTransformer,
-    load_hf_model,
-)
+from elsllm_rl.modules.lm import FrozenLanguageModel, IncrementalTransformer, load_hf_model
 
 __all__ = [
     "FrozenLanguageModel",
