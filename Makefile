@@ -8,9 +8,12 @@ setup:
 	@bash scripts/setup.sh
 
 # The main job: ELSLLM with the embedded MiniLM on MiniGrid-DoorKey-5x5 (symbolic view),
-# 250k frames, about 15 minutes on 2 cores. Run again, it resumes from its checkpoint.
-MAIN_RUN ?= runs/main_elsllm_DoorKey-5x5
-MAIN_ARGS ?= agent=elsllm env=DoorKey-5x5 "env_options={obs_mode: symbolic}" lm=minilm total_frames=250000 seed=0
+# 150k frames at common PPO settings (docs/results/main_elsllm_DoorKey-5x5: five seeds, each
+# >= 0.9). SEED=n picks the seed; run it again and it resumes from its checkpoint.
+SEED ?= 0
+MAIN_RUN ?= runs/main_elsllm_DoorKey-5x5_s$(SEED)
+MAIN_ARGS ?= agent=elsllm env=DoorKey-5x5 "env_options={obs_mode: symbolic}" lm=minilm total_frames=150000 \
+	rollout_len=128 epochs=4 minibatches=8 lr=2.5e-4 gae_lambda=0.95 ent_coef=0.01 seed=$(SEED)
 run: setup
 	@if [ -f $(MAIN_RUN)/checkpoint.pt ]; then resume="resume=$(MAIN_RUN)"; else resume="run_dir=$(MAIN_RUN)"; fi; \
 	$(PY) recipes/train.py $(MAIN_ARGS) $$resume $(ARGS)

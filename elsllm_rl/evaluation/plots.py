@@ -35,6 +35,18 @@ def _label(run_dir: pathlib.Path) -> str:
     return run_dir.name.rsplit("_s", 1)[0]
 
 
+def _frames_formatter():
+    """Tick labels 0, 50k, 1.5M: full frame counts run into each other."""
+    from matplotlib.ticker import FuncFormatter
+
+    def label(x, _pos):
+        if abs(x) >= 1e6:
+            return f"{x / 1e6:g}M"
+        return f"{x / 1e3:g}k" if x else "0"
+
+    return FuncFormatter(label)
+
+
 def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, smooth: int = 5, title: str | None = None):
     """Draws one curve per group of runs (runs of one agent and env: mean and min-max band
     over seeds, on a common frame grid) in three panels, and saves a PNG.
@@ -76,6 +88,7 @@ def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, s
             if len(curves) > 1:
                 ax.fill_between(grid, c.min(0), c.max(0), color=line.get_color(), alpha=0.2)
             ax.set_xlabel("environment frames")
+            ax.xaxis.set_major_formatter(_frames_formatter())
             ax.set_title(name)
     if axes[0].get_legend_handles_labels()[0]:
         axes[0].legend(fontsize=8)

@@ -176,3 +176,34 @@ def test_bad_arguments():
     t = BeliefTransform(lm="tiny", window=8, token_dim=10)
     with pytest.raises(ValueError, match="size 10"):
         t._build(11)
+
+
+@pytest.mark.parametrize("lm", ["tiny", "tiny-gpt2"])
+def test_every_built_in_lm_works_with_the_default_window(lm):
+    env = make_env("DoorKey-5x5", num_envs=2, obs_mode="symbolic")
+    env.append_transform(BeliefTransform(lm=lm))
+    assert env.transform[-1].lm.window == 128
+    assert torch.isfinite(env.rollout(3)["next", "belief"]).all()
+
+
+def test_default_window_is_clamped_to_a_short_lm_and_an_explicit_one_is_refused(tmp_path, caplog):
+    from transformers import BertConfig, BertModel
+
+    config = BertConfig(vocab_size=64, hidden_size=16, num_hidden_layers=1, num_attention_heads=2,
+                        intermediate_size=32, max_position_embeddings=40)
+    BertModel(config).save_pretrained(tmp_path / "short")
+    with caplog.at_level("INFO", logger="elsllm_rl.modules.lm.frozen"):
+        transform = BeliefTransform(lm=str(tmp_path / "short"))
+    assert transform.lm.window == 40
+    assert sum("the default 128 exceeds" in r.getMessage() for r in caplog.records) == 1
+    with pytest.raises(ValueError, match="window=128 exceeds the model's 40 positions"):
+        BeliefTransform(lm=str(tmp_path / "short"), window=128)
+
+
+def test_importing_the_package_prints_nothing():
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", "import elsllm_rl, elsllm_rl.training"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout == "" and res.stderr == "", res.stderr
