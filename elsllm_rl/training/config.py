@@ -15,7 +15,8 @@ DEFAULT_CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "recipes" / "
 #: keys that may differ between a run and its resumption (they do not change the model
 #: or the optimisation): a resumed run may extend its budget or change its workers.
 RUN_ONLY_KEYS = frozenset(
-    {"total_frames", "run_dir", "resume", "checkpoint_every", "loggers", "progress", "threads", "num_workers"}
+    {"total_frames", "run_dir", "resume", "checkpoint_every", "loggers", "progress", "threads", "num_workers",
+     "belief_step_kernel", "belief_start_cache"}
 )
 
 #: keys whose value is one of a fixed set
@@ -24,6 +25,8 @@ _CHOICES = {
     "jlp_scale": ("seed", "jl"),
     "similarity": ("dot", "cosine"),
     "dtqn_gating": ("residual", "gru"),
+    "belief_step_kernel": ("decode", "reference"),
+    "lm_dtype": ("float32", "bfloat16", "int8"),
 }
 #: the extra loggers ``loggers=`` accepts (torchrl.record.loggers)
 LOGGERS = ("tensorboard", "wandb", "csv")
@@ -147,6 +150,8 @@ def _validate(cfg: dict) -> None:
     for key in ("lr_anneal", "progress", "lstm_skip", "dtqn_double_q"):
         if not isinstance(cfg[key], bool):
             raise ValueError(f"{key} must be true or false, got {cfg[key]!r}")
+    if not isinstance(cfg["belief_start_cache"], int) or cfg["belief_start_cache"] < 0:
+        raise ValueError(f"belief_start_cache must be an integer >= 0, got {cfg['belief_start_cache']!r}")
     if cfg["threads"] is not None and (not isinstance(cfg["threads"], int) or cfg["threads"] < 1):
         raise ValueError(f"threads must be null or a positive integer, got {cfg['threads']!r}")
     loggers = cfg["loggers"]

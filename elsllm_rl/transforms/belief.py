@@ -45,8 +45,11 @@ class BeliefTransform(Transform):
         token_dim: ``d_a + d_o``; read from the parent's spec when ``None``.
         **kebse_kwargs: the other options of :func:`~elsllm_rl.modules.make_kebse`
             (``keep``, ``layer``, ``jlp_scale``, ``similarity``, ``fold``, ``top_k``,
-            ``chunk_size``, ``retrieval_cache``, ``seed``). ``retrieval_cache`` defaults to
-            16384 here: the retrieval of a token seen before is looked up, not recomputed.
+            ``chunk_size``, ``retrieval_cache``, ``seed``) and of the LM (``step_kernel``,
+            ``start_cache``, ``lm_dtype``). ``retrieval_cache`` defaults to 16384 here: the retrieval of
+            a token seen before is looked up, not recomputed; ``start_cache`` to 1024: the
+            LM pass of an episode's first token seen before is looked up too, so a reset
+            of a few envs rarely costs a pass over the LM's weights.
 
     Examples:
         >>> from elsllm_rl import BeliefTransform, make_env
@@ -73,7 +76,8 @@ class BeliefTransform(Transform):
         if len(in_keys) != 1 or len(out_keys) != 1:
             raise ValueError(f"BeliefTransform takes one in_key and one out_key, got {in_keys}, {out_keys}")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        allowed = {"keep", "layer", "jlp_scale", "similarity", "fold", "top_k", "chunk_size", "retrieval_cache", "seed"}
+        allowed = {"keep", "layer", "jlp_scale", "similarity", "fold", "top_k", "chunk_size", "retrieval_cache", "seed",
+                   "step_kernel", "start_cache", "lm_dtype"}
         unknown = sorted(set(kebse_kwargs) - allowed)
         if unknown:
             raise TypeError(f"BeliefTransform got unknown option(s) {unknown}; accepted: {sorted(allowed)}")
@@ -82,7 +86,8 @@ class BeliefTransform(Transform):
         # The LM is built now (it fixes the belief width); the projection once d_in is known.
         self.lm = FrozenLanguageModel(
             lm, window=window, keep=kebse_kwargs.pop("keep", None), layer=kebse_kwargs.pop("layer", -1),
-            seed=seed, out_keys=["belief"],
+            seed=seed, out_keys=["belief"], step_kernel=kebse_kwargs.pop("step_kernel", "decode"),
+            start_cache=kebse_kwargs.pop("start_cache", 1024), lm_dtype=kebse_kwargs.pop("lm_dtype", "float32"),
         )
         self.beta = _check_beta(beta)
         self._kebse_kwargs = kebse_kwargs

@@ -44,6 +44,9 @@ window: 128              # LM context bound in tokens
 jlp_scale: seed          # seed: variance (d_a+d_o)/d_emb | jl: 1/d_emb
 similarity: dot          # dot (the paper) | cosine
 kebse_seed: 0            # seed of the projection P
+belief_step_kernel: decode  # decode (one-token path) | reference (the general pass; same function, for benchmarks)
+belief_start_cache: 1024 # episode-start LM passes remembered (0: off); same function, a reset skips the LM on a hit
+lm_dtype: float32        # float32 | bfloat16 | int8: the frozen LM's step linears (opt-in reduced precision, docs/benchmarks.md)
 
 # --- DTQN (agent=dtqn; defaults from its paper and code; num_envs and rollout_len set
 #     the frames collected between update rounds, gamma is shared)

@@ -140,3 +140,73 @@ def test_minilm_loads_offline_and_gives_finite_beliefs():
 def test_minilm_incremental_equals_recompute():
     lm = FrozenLanguageModel("minilm", window=10, keep=4)
     _check_incremental_equals_recompute(lm, 10, 4, steps=24, batch=2)
+
+
+def test_decode_kernel_equals_the_reference_kernel():
+    import torch
+
+    from elsllm_rl.modules import FrozenLanguageModel
+
+    a = FrozenLanguageModel("tiny", window=8, keep=3, step_kernel="decode")
+    b = FrozenLanguageModel("tiny", window=8, keep=3, step_kernel="reference")
+    torch.manual_seed(0)
+    for lm in (a, b):
+        lm.allocate(3)
+    for t in range(20):
+        e = torch.randn(3, a.width)
+        mask = torch.tensor([t % 7 == 0, t % 5 == 0, False])
+        a.reset(mask)
+        b.reset(mask)
+        torch.testing.assert_close(a.kernel.step(e), b.kernel.step(e), atol=1e-5, rtol=0)
+
+
+def test_start_cache_skips_the_lm_and_changes_nothing():
+    import torch
+
+    from elsllm_rl.modules import FrozenLanguageModel
+
+    cached = FrozenLanguageModel("tiny", window=8, keep=3, start_cache=4)
+    plain = FrozenLanguageModel("tiny", window=8, keep=3)
+    firsts = torch.randn(2, cached.width)
+    for lm in (cached, plain):
+        lm.allocate(2)
+    outs = {id(cached): [], id(plain): []}
+    for episode in range(3):
+        for lm in (cached, plain):
+            lm.reset(torch.ones(2, dtype=torch.bool))
+            outs[id(lm)].append(lm.kernel.step(firsts))  # the same first tokens every episode
+            for t in range(10):
+                outs[id(lm)].append(lm.kernel.step(torch.full((2, lm.width), 0.01 * (t + episode))))
+    assert cached.kernel.start_cache_hits == 4  # episodes 2 and 3, two envs each
+    for x, y in zip(outs[id(cached)], outs[id(plain)], strict=True):
+        torch.testing.assert_close(x, y, atol=1e-6, rtol=0)
+    cached.refresh()
+    assert len(cached.kernel._start_cache) == 0  # new weights: the remembered passes are gone
+
+
+@pytest.mark.parametrize(("dtype", "min_cos"), [("bfloat16", 0.999), ("int8", 0.98)])
+def test_reduced_precision_beliefs_stay_close_to_float32(dtype, min_cos):
+    import torch
+
+    from elsllm_rl.modules import FrozenLanguageModel
+
+    ref = FrozenLanguageModel("tiny", window=16)
+    low = FrozenLanguageModel("tiny", window=16, lm_dtype=dtype)
+    for lm in (ref, low):
+        lm.allocate(4)
+    torch.manual_seed(0)
+    embeddings = ref.input_embeddings[torch.randint(0, 512, (30, 4))]  # real rows of the vocabulary
+    a = torch.stack([ref.kernel.step(e) for e in embeddings])
+    b = torch.stack([low.kernel.step(e) for e in embeddings])
+    assert not torch.equal(a, b)
+    cos = torch.nn.functional.cosine_similarity(a, b, dim=-1)
+    assert cos.min() > min_cos, float(cos.min())
+
+
+def test_unknown_lm_dtype_is_refused():
+    from elsllm_rl.modules import FrozenLanguageModel
+
+    with pytest.raises(ValueError, match="lm_dtype must be one of"):
+        FrozenLanguageModel("tiny", window=16, lm_dtype="float16")
+    with pytest.raises(ValueError, match="needs kernel='decode'"):
+        FrozenLanguageModel("tiny", window=16, lm_dtype="int8", step_kernel="reference")

@@ -14,11 +14,25 @@ import pytest
 import torch
 from torchrl.collectors import Collector
 from torchrl.data import OneHot
-from torchrl.envs import Compose, GymEnv, GymWrapper, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import (
+    Compose,
+    GymEnv,
+    GymWrapper,
+    ParallelEnv,
+    SerialEnv,
+    TransformedEnv,
+)
 from torchrl.envs.utils import check_env_specs
 
 from elsllm_rl import ActionObservationToken, BeliefTransform
-from tests.transforms.test_belief import BETA, KEEP, WINDOW, _check_beliefs_match_recompute, _reference, _starts_from_done
+from tests.transforms.test_belief import (
+    BETA,
+    KEEP,
+    WINDOW,
+    _check_beliefs_match_recompute,
+    _reference,
+    _starts_from_done,
+)
 
 STEPS = 40  # CartPole episodes under these actions end within ~10-30 steps: partial resets happen
 
@@ -161,13 +175,16 @@ def test_unbounded_values_pass_through_and_bounded_ones_are_scaled():
 def test_observation_norm_before_the_token_standardises():
     from torchrl.envs import ObservationNorm
 
+    torch.manual_seed(0)
     env = TransformedEnv(cartpole(), ObservationNorm(in_keys=["observation"], standard_normal=True))
-    env.transform.init_stats(64)
-    env.append_transform(ActionObservationToken(obs_scaling="none"))
     env.set_seed(0)
-    data = env.rollout(200, break_when_any_done=False)
+    env.transform.init_stats(1000)
+    env.append_transform(ActionObservationToken(obs_scaling="none"))
+    data = env.rollout(1000, break_when_any_done=False)
     tokens = data["next", "token"][:, 2:]
-    assert tokens.mean(0).abs().max() < 1.0 and (tokens.std(0) - 1).abs().max() < 0.7
+    # the token holds the standardised observation as it is: roughly zero mean, unit spread
+    torch.testing.assert_close(tokens, data["next", "observation"])
+    assert tokens.mean(0).abs().max() < 0.5 and (tokens.std(0) - 1).abs().max() < 0.5
 
 
 def test_non_finite_observation_raises_naming_the_key():

@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
-from elsllm_rl.modules.lm.incremental import IncrementalTransformer, TransformerWeights
+from elsllm_rl.modules.lm.incremental import IncrementalTransformer, TransformerWeights, cpu_supports_bf16
 from elsllm_rl.modules.lm.loading import load_hf_model
 
 __all__ = ["DEFAULT_WINDOW", "FrozenLanguageModel"]
@@ -53,6 +53,13 @@ class FrozenLanguageModel(TensorDictModuleBase):
         model: a Hugging Face base model to run instead of loading ``lm`` (the TrainLLM
             ablation passes a randomly initialised, trainable one; call :meth:`refresh`
             after each update so the incremental kernel sees the new weights).
+        step_kernel: ``"decode"`` (default) or ``"reference"``: see
+            :class:`~elsllm_rl.modules.lm.incremental.IncrementalTransformer`'s ``kernel``.
+        start_cache: episode-start passes remembered (``0``, the default here: off); see
+            :class:`~elsllm_rl.modules.lm.incremental.IncrementalTransformer`.
+        lm_dtype: ``"float32"`` (default), ``"bfloat16"`` or ``"int8"`` linear layers in
+            the step (opt-in reduced precision; see ``IncrementalTransformer``). A bf16
+            request on a CPU without bf16 instructions logs that it will be slow.
 
     Examples:
         >>> import torch
@@ -75,6 +82,9 @@ class FrozenLanguageModel(TensorDictModuleBase):
         env_index_key: NestedKey = "env_index",
         is_init_key: NestedKey = "is_init",
         model: torch.nn.Module | None = None,
+        step_kernel: str = "decode",
+        start_cache: int = 0,
+        lm_dtype: str = "float32",
     ):
         super().__init__()
         self.in_keys = ["lm_input"] if in_keys is None else list(in_keys)
@@ -89,7 +99,12 @@ class FrozenLanguageModel(TensorDictModuleBase):
             window = min(DEFAULT_WINDOW, weights.max_positions)
             if window < DEFAULT_WINDOW:
                 logger.info("window=%d: the default %d exceeds %s's %d positions", window, DEFAULT_WINDOW, lm, window)
-        self.kernel = IncrementalTransformer(weights, window, keep, layer)
+        if lm_dtype == "bfloat16" and not cpu_supports_bf16():
+            logger.warning("lm_dtype='bfloat16': this CPU has no bf16 instructions (AVX512-BF16 or AMX); "
+                           "bf16 matmuls are emulated and slower than float32")
+        self.kernel = IncrementalTransformer(
+            weights, window, keep, layer, kernel=step_kernel, start_cache=start_cache, lm_dtype=lm_dtype
+        )
         self.train(False)
 
     @property

@@ -1,12 +1,18 @@
 """A per-env incremental causal pass over a frozen Hugging Face transformer."""
 from __future__ import annotations
 
+import pathlib
+import warnings
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-__all__ = ["IncrementalTransformer", "TransformerWeights"]
+__all__ = ["KERNELS", "LM_DTYPES", "IncrementalTransformer", "TransformerWeights", "cpu_supports_bf16"]
+
+#: the step implementations of :class:`IncrementalTransformer`
+KERNELS = ("decode", "reference")
 
 
 @dataclass
@@ -23,6 +29,79 @@ class _Block:
     proj_b: torch.Tensor
     ln2_w: torch.Tensor
     ln2_b: torch.Tensor
+
+
+#: the weight precisions of the ``"decode"`` kernel's linear layers
+LM_DTYPES = ("float32", "bfloat16", "int8")
+
+
+def cpu_supports_bf16() -> bool:
+    """Whether this CPU has native bf16 matrix instructions (AVX512-BF16 or AMX).
+
+    Without them, bf16 matmuls are emulated and slower than float32.
+    """
+    try:
+        flags = pathlib.Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return any(f in flags for f in (" avx512_bf16", " amx_bf16"))
+
+
+class _DecodeLinear:
+    """``x @ W^T + b`` for the few rows of a step, float32 in and out.
+
+    ``float32``: the weight transposed to ``(in, out)`` and contiguous, so ``addmm`` reads
+    it in order (faster than ``F.linear`` on the ``(out, in)`` layout at a handful of
+    rows). ``bfloat16``: the same in bf16, accumulated in float32 by the BLAS.
+    ``int8``: per-output-channel symmetric int8 weights with dynamic per-batch activation
+    quantization (``torch.ao``'s dynamic linear, fbgemm).
+    """
+
+    def __init__(self, weight: torch.Tensor, bias: torch.Tensor, dtype: str = "float32"):
+        self.dtype = dtype
+        self.bias = bias
+        if dtype == "float32":
+            self.weight_t = weight.t().contiguous()
+        elif dtype == "bfloat16":
+            self.weight_t = weight.t().contiguous().to(torch.bfloat16)
+        elif dtype == "int8":
+            w = weight.detach().float().contiguous()
+            scales = (w.abs().amax(dim=1) / 127.0).clamp_min(1e-12).double()
+            with warnings.catch_warnings():  # torch marks the quantized-tensor constructors deprecated
+                warnings.simplefilter("ignore")
+                q = torch.quantize_per_channel(w, scales, torch.zeros_like(scales, dtype=torch.long), 0, torch.qint8)
+            self.packed = torch.ops.quantized.linear_prepack(q, bias.detach().float())
+        else:
+            raise ValueError(f"lm_dtype must be one of {LM_DTYPES}, got {dtype!r}")
+
+    def __call__(self, x: torch.Tensor, residual: torch.Tensor | None = None) -> torch.Tensor:
+        """``x W^T + b`` (``+ residual``)."""
+        if self.dtype == "float32":
+            if residual is None:
+                return torch.addmm(self.bias, x, self.weight_t)
+            return torch.addmm(residual, x, self.weight_t).add_(self.bias)
+        if self.dtype == "bfloat16":
+            y = torch.mm(x.to(torch.bfloat16), self.weight_t).float().add_(self.bias)
+        else:
+            y = torch.ops.quantized.linear_dynamic(x.contiguous(), self.packed, False)
+        return y if residual is None else y.add_(residual)
+
+
+@dataclass
+class _DecodeBlock:
+    """A block's four linear layers for the ``"decode"`` kernel."""
+
+    qkv: _DecodeLinear
+    out: _DecodeLinear
+    fc: _DecodeLinear
+    proj: _DecodeLinear
+
+    @classmethod
+    def of(cls, blk: _Block, dtype: str = "float32") -> _DecodeBlock:
+        return cls(
+            _DecodeLinear(blk.qkv_w, blk.qkv_b, dtype), _DecodeLinear(blk.out_w, blk.out_b, dtype),
+            _DecodeLinear(blk.fc_w, blk.fc_b, dtype), _DecodeLinear(blk.proj_w, blk.proj_b, dtype),
+        )
 
 
 @dataclass
@@ -157,9 +236,39 @@ class IncrementalTransformer:
         layer: which hidden state is the belief: ``-1`` (default) the last (after the
             final LayerNorm for GPT-2, as Hugging Face's ``last_hidden_state``), ``k`` in
             ``1..num_layers`` the output of block ``k`` (only blocks up to ``k`` run).
+        kernel: how a step (one new token per env) runs. ``"decode"`` (default): a path
+            for exactly one token, with the linear weights pre-transposed (``addmm``), the
+            new keys and values written as contiguous rows and no ``(T, S)`` mask;
+            ``"reference"``: the general causal pass of :meth:`_run` with ``T = 1``, kept
+            for benchmarks and tests. Both compute the same function (equal within float
+            rounding); window re-encodes use the general pass in both.
+        start_cache: remember the first-token pass (the belief and every layer's key and
+            value at slot 0) of up to this many distinct episode-start embeddings (LRU;
+            ``0``: off). A call whose tokens all start episodes (the resets, which batched
+            envs and collectors send on their own) and all hit skips the LM: a grid world
+            repeats its first views (DoorKey-5x5: 36 distinct ones in 2,000 resets), and
+            without the cache each reset costs a pass over all the weights. A hit returns
+            what was computed in another batch, equal within float rounding.
+        lm_dtype: precision of the step's linear layers: ``"float32"`` (default, exact),
+            ``"bfloat16"`` (bf16 weights and inputs, float32 accumulation; fast only where
+            the CPU has bf16 instructions, see :func:`cpu_supports_bf16`) or ``"int8"``
+            (int8 weights, dynamic activation quantization). Opt-in: it changes the
+            belief slightly (docs/benchmarks.md gives the fidelity). Attention, layer
+            norms, the KV caches and window re-encodes stay float32.
     """
 
-    def __init__(self, weights: TransformerWeights, window: int, keep: int | None = None, layer: int = -1):
+    def __init__(
+        self, weights: TransformerWeights, window: int, keep: int | None = None, layer: int = -1,
+        kernel: str = "decode", start_cache: int = 0, lm_dtype: str = "float32",
+    ):
+        if lm_dtype not in LM_DTYPES:
+            raise ValueError(f"lm_dtype must be one of {LM_DTYPES}, got {lm_dtype!r}")
+        if lm_dtype != "float32" and kernel != "decode":
+            raise ValueError(f"lm_dtype={lm_dtype!r} needs kernel='decode'")
+        if start_cache < 0:
+            raise ValueError(f"start_cache must be >= 0, got {start_cache}")
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
         n_layers = len(weights.blocks)
         if window < 2:
             raise ValueError(f"window must be >= 2, got {window}")
@@ -182,7 +291,12 @@ class IncrementalTransformer:
         self.width = weights.width
         self.heads = weights.num_heads
         self.head_dim = self.width // self.heads
-        self._blocks = weights.blocks[:layer]
+        self.step_kernel = kernel
+        self.lm_dtype = lm_dtype
+        self.start_cache_size = int(start_cache)
+        self._start_cache: OrderedDict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = OrderedDict()
+        self.start_cache_hits = 0
+        self._set_blocks(weights)
         self._final_norm = weights.final_ln_w is not None and layer == n_layers
         self.batch_size = 0
         self.length = torch.zeros(0, dtype=torch.long)
@@ -190,7 +304,14 @@ class IncrementalTransformer:
     def refresh(self, weights: TransformerWeights) -> None:
         """Uses new weights (of the same architecture): a trained LM after an update."""
         self.weights = weights
+        self._set_blocks(weights)
+
+    def _set_blocks(self, weights: TransformerWeights) -> None:
+        self._start_cache.clear()  # computed with the old weights
         self._blocks = weights.blocks[: self.layer]
+        self._decode_blocks = (
+            [_DecodeBlock.of(b, self.lm_dtype) for b in self._blocks] if self.step_kernel == "decode" else []
+        )
 
     # ------------------------------------------------------------------ state
     def allocate(self, batch_size: int) -> None:
@@ -264,6 +385,50 @@ class IncrementalTransformer:
             h = F.layer_norm(h, (d,), w.final_ln_w, w.final_ln_b, w.eps)
         return h
 
+    def _decode(self, e: torch.Tensor, length: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+        """One new token per env at cache slot ``length``: the ``"decode"`` kernel.
+
+        ``e``: ``(N, d)``; ``length``: ``(N,)`` (each env's slot); ``rows``: the envs
+        (``None``: all, in order). Returns the belief hidden state ``(N, d)``.
+        """
+        n, d = e.shape
+        heads, hd = self.heads, self.head_dim
+        w = self.weights
+        h = self._embed(e, length)
+        span = int(length.max()) + 1
+        # the keys at slots beyond an env's own length are stale: -inf before the softmax
+        hidden = torch.arange(span)[None, :] > length[:, None]  # (N, S)
+        bias = torch.zeros(n, 1, span).masked_fill_(hidden[:, None], float("-inf"))
+        env_rows = torch.arange(n) if rows is None else rows
+        # the new key/value of env r, head j goes to row r*H + j, slot length[r] of the flat cache
+        flat_rows = (env_rows[:, None] * heads + torch.arange(heads)).reshape(-1)
+        flat_slots = length.repeat_interleave(heads)
+        scale = hd**-0.5
+        for li, (blk, fast) in enumerate(zip(self._blocks, self._decode_blocks, strict=True)):
+            x = F.layer_norm(h, (d,), blk.ln1_w, blk.ln1_b, w.eps) if w.kind == "pre_ln" else h
+            q, k, v = fast.qkv(x).view(n, 3, heads, hd).unbind(1)
+            keys, values = self.keys[li], self.values[li]
+            b = keys.shape[0]
+            keys.view(b * heads, self.window, hd)[flat_rows, flat_slots] = k.reshape(n * heads, hd)
+            values.view(b * heads, self.window, hd)[flat_rows, flat_slots] = v.reshape(n * heads, hd)
+            k_used = keys[:, :, :span] if rows is None else keys[rows, :, :span]  # (N, H, S, hd)
+            v_used = values[:, :, :span] if rows is None else values[rows, :, :span]
+            scores = torch.matmul(q.unsqueeze(2), k_used.transpose(-1, -2)).squeeze(2)  # (N, H, S)
+            probs = torch.softmax(torch.addcmul(bias, scores, torch.tensor(scale)), dim=-1)
+            att = torch.matmul(probs.unsqueeze(2), v_used).reshape(n, d)
+            att = fast.out(att)
+            if w.kind == "pre_ln":
+                h = h + att
+                x = F.layer_norm(h, (d,), blk.ln2_w, blk.ln2_b, w.eps)
+                h = fast.proj(self._act(fast.fc(x)), residual=h)
+            else:
+                h = F.layer_norm(h + att, (d,), blk.ln1_w, blk.ln1_b, w.eps)
+                ff = fast.proj(self._act(fast.fc(h)))
+                h = F.layer_norm(h + ff, (d,), blk.ln2_w, blk.ln2_b, w.eps)
+        if self._final_norm:
+            h = F.layer_norm(h, (d,), w.final_ln_w, w.final_ln_b, w.eps)
+        return h
+
     @torch.no_grad()
     def step(self, e: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
         """Appends one embedded token per env and returns the belief.
@@ -287,9 +452,42 @@ class IncrementalTransformer:
             length = self.length if rows is None else self.length[rows]
         env_rows = torch.arange(self.batch_size) if rows is None else rows
         self.history[env_rows, length] = e
-        h = self._run(e[:, None], length, rows)
+        starts = self.start_cache_size > 0 and not bool(length.any())
+        keys = [e[i].numpy().tobytes() for i in range(e.shape[0])] if starts else []
+        cached = [self._start_cache.get(k) for k in keys]
+        if starts and all(c is not None for c in cached):
+            h = self._restore_starts(env_rows, cached)
+            for k in keys:
+                self._start_cache.move_to_end(k)
+        else:
+            if self.step_kernel == "decode":
+                h = self._decode(e, length, rows)
+            else:
+                h = self._run(e[:, None], length, rows)[:, 0]
+            if starts:
+                self._remember_starts(env_rows, keys, h)
         self.length = self.length.index_add(0, env_rows, torch.ones_like(env_rows))
-        return h[:, 0]
+        return h
+
+    def _restore_starts(self, env_rows: torch.Tensor, cached: list) -> torch.Tensor:
+        """Writes the cached slot-0 keys and values of episode starts; returns their beliefs."""
+        h = torch.stack([c[0] for c in cached])
+        k = torch.stack([c[1] for c in cached], 1)  # (L, N, H, hd)
+        v = torch.stack([c[2] for c in cached], 1)
+        for li in range(len(self._blocks)):
+            self.keys[li][env_rows, :, 0] = k[li]
+            self.values[li][env_rows, :, 0] = v[li]
+        self.start_cache_hits += len(cached)
+        return h
+
+    def _remember_starts(self, env_rows: torch.Tensor, keys: list[bytes], h: torch.Tensor) -> None:
+        k = torch.stack([self.keys[li][env_rows, :, 0] for li in range(len(self._blocks))])  # (L, N, H, hd)
+        v = torch.stack([self.values[li][env_rows, :, 0] for li in range(len(self._blocks))])
+        for i, key in enumerate(keys):
+            self._start_cache[key] = (h[i].clone(), k[:, i].clone(), v[:, i].clone())
+            self._start_cache.move_to_end(key)
+        while len(self._start_cache) > self.start_cache_size:
+            self._start_cache.popitem(last=False)
 
     def _reencode(self, rows: torch.Tensor) -> None:
         """Re-encodes the last ``keep`` tokens of full envs at positions ``0..keep-1``."""
