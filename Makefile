@@ -24,6 +24,8 @@ test: setup
 
 bench: setup
 	$(PY) bench/belief_throughput.py
+	$(PY) bench/belief_kernels.py
+	$(PY) bench/main_job_throughput.py
 	$(PY) bench/train_throughput.py
 	$(PY) bench/dtqn_throughput.py
 

@@ -35,13 +35,18 @@ class TrainedAgent:
     frames: int
 
 
-def load_trained_agent(run_dir: str | pathlib.Path, num_envs: int = 1, seed: int = 0) -> TrainedAgent:
+def load_trained_agent(
+    run_dir: str | pathlib.Path, num_envs: int = 1, seed: int = 0, overrides: dict | None = None
+) -> TrainedAgent:
     """Rebuilds the agent of ``run_dir`` from its ``checkpoint.pt`` on ``num_envs`` fresh envs.
 
     Args:
         run_dir: a run directory written by ``recipes/train.py``.
         num_envs: envs of the evaluation env batch.
         seed: seed of the evaluation envs (env ``i`` gets ``seed + i``).
+        overrides: config keys to change before the env is built, for the belief's
+            execution (``belief_step_kernel``, ``belief_start_cache``, ``lm_dtype``); the
+            networks' shapes must not change.
 
     Raises:
         FileNotFoundError: no checkpoint in ``run_dir``.
@@ -50,7 +55,7 @@ def load_trained_agent(run_dir: str | pathlib.Path, num_envs: int = 1, seed: int
     if not path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} holds no {CHECKPOINT_NAME}: not a run directory of recipes/train.py")
     state = torch.load(path, weights_only=False)
-    cfg = dict(state["config"])
+    cfg = {**state["config"], **(overrides or {})}
     spec = get_agent(cfg["agent"])
     env = make_training_env(cfg, num_envs, seed)
     args = SimpleNamespace(**cfg)

@@ -204,6 +204,18 @@ def test_importing_the_package_prints_nothing():
     import subprocess
     import sys
 
-    res = subprocess.run([sys.executable, "-c", "import elsllm_rl, elsllm_rl.training"],
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0 and res.stdout == "" and res.stderr == "", res.stderr
+    # torchrl first too: it imports procgen, and procgen the legacy gym (scripts/setup.sh
+    # removes gym's notice printer; elsllm_rl swallows the notice where it is installed)
+    for code in ("import elsllm_rl, elsllm_rl.training", "import torchrl.envs, elsllm_rl"):
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0 and res.stdout == "" and res.stderr == "", res.stderr
+
+
+def test_episode_start_cache_hits_and_beliefs_still_match_the_recompute():
+    env = make_env("DoorKey-5x5", num_envs=3, seed=0, obs_mode="symbolic", max_steps=6)
+    belief = BeliefTransform(lm="tiny", beta=BETA, window=WINDOW, keep=KEEP)
+    env.append_transform(belief)
+    data = env.rollout(60, break_when_any_done=False)  # ten episodes per env, few distinct first views
+    assert belief.lm.kernel.start_cache_hits > 0
+    ref = _reference(data["token"].shape[-1])
+    _check_beliefs_match_recompute(data["token"], data["belief"], _starts_from_done(data), ref)
