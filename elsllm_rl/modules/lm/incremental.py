@@ -245,9 +245,11 @@ class IncrementalTransformer:
         start_cache: remember the first-token pass (the belief and every layer's key and
             value at slot 0) of up to this many distinct episode-start embeddings (LRU;
             ``0``: off). A call whose tokens all start episodes (the resets, which batched
-            envs and collectors send on their own) and all hit skips the LM: a grid world
+            envs and collectors send on their own) runs the LM only for the tokens not seen
+            before, and skips it when all hit: a grid world
             repeats its first views (DoorKey-5x5: 36 distinct ones in 2,000 resets), and
-            without the cache each reset costs a pass over all the weights. A hit returns
+            without the cache each reset costs a pass over all the weights; in a call where
+            only some tokens hit, only the others run. A hit returns
             what was computed in another batch, equal within float rounding.
         lm_dtype: precision of the step's linear layers: ``"float32"`` (default, exact),
             ``"bfloat16"`` (bf16 weights and inputs, float32 accumulation; fast only where
@@ -453,21 +455,30 @@ class IncrementalTransformer:
         env_rows = torch.arange(self.batch_size) if rows is None else rows
         self.history[env_rows, length] = e
         starts = self.start_cache_size > 0 and not bool(length.any())
-        keys = [e[i].numpy().tobytes() for i in range(e.shape[0])] if starts else []
-        cached = [self._start_cache.get(k) for k in keys]
-        if starts and all(c is not None for c in cached):
-            h = self._restore_starts(env_rows, cached)
-            for k in keys:
-                self._start_cache.move_to_end(k)
+        if starts:  # every token starts an episode: look the first-token passes up
+            keys = [e[i].numpy().tobytes() for i in range(e.shape[0])]
+            cached = [self._start_cache.get(k) for k in keys]
+            hit = torch.tensor([c is not None for c in cached], dtype=torch.bool)
+            h = torch.empty_like(e)
+            if bool(hit.any()):
+                h[hit] = self._restore_starts(env_rows[hit], [c for c in cached if c is not None])
+                for k, c in zip(keys, cached, strict=True):
+                    if c is not None:
+                        self._start_cache.move_to_end(k)
+            if not bool(hit.all()):
+                miss = (~hit).nonzero().squeeze(-1)
+                h[miss] = self._pass(e[miss], length[miss], env_rows[miss])
+                self._remember_starts(env_rows[miss], [keys[i] for i in miss.tolist()], h[miss])
         else:
-            if self.step_kernel == "decode":
-                h = self._decode(e, length, rows)
-            else:
-                h = self._run(e[:, None], length, rows)[:, 0]
-            if starts:
-                self._remember_starts(env_rows, keys, h)
+            h = self._pass(e, length, rows)
         self.length = self.length.index_add(0, env_rows, torch.ones_like(env_rows))
         return h
+
+    def _pass(self, e: torch.Tensor, length: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
+        """One new token per env through the step kernel; ``(N, d)`` beliefs."""
+        if self.step_kernel == "decode":
+            return self._decode(e, length, rows)
+        return self._run(e[:, None], length, rows)[:, 0]
 
     def _restore_starts(self, env_rows: torch.Tensor, cached: list) -> torch.Tensor:
         """Writes the cached slot-0 keys and values of episode starts; returns their beliefs."""
