@@ -26,6 +26,7 @@ bench: setup
 	$(PY) bench/belief_throughput.py
 	$(PY) bench/belief_kernels.py
 	$(PY) bench/main_job_throughput.py
+	$(PY) bench/ppo_loop_overhead.py
 	$(PY) bench/train_throughput.py
 	$(PY) bench/dtqn_throughput.py
 
