@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
@@ -32,7 +33,7 @@ from elsllm_rl.training.run_files import (
 )
 from elsllm_rl.training.training_env import make_training_env
 
-__all__ = ["train_ppo"]
+__all__ = ["make_ppo_loss", "train_ppo"]
 
 logger = logging.getLogger(__name__)
 
@@ -71,17 +72,7 @@ def train_ppo(cfg: dict) -> dict:
             "use num_workers=1"
         )
     optimizer = torch.optim.AdamW(net.trainable_parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
-    loss_module = ClipPPOLoss(
-        net.actor,
-        net.critic,
-        clip_epsilon=cfg["clip_eps"],
-        entropy_coeff=cfg["ent_coef"],
-        critic_coeff=cfg["vf_coef"],
-        loss_critic_type="l2",
-        # minibatches of whole env sequences (LSTM-PPO, the ablations) hold few episodes
-        # each: their advantages are normalised over the whole batch in _update instead
-        normalize_advantage=not _sequence_minibatches(net),
-    )
+    loss_module, trunk = make_ppo_loss(cfg, net)
     advantage = GAE(
         gamma=cfg["gamma"], lmbda=cfg["gae_lambda"], value_network=net.critic, average_gae=False,
         deactivate_vmap=net.recurrent,
@@ -163,7 +154,7 @@ def train_ppo(cfg: dict) -> dict:
             ent = _linear(cfg["ent_coef"], cfg["ent_coef_final"], progress_frac)
             loss_module.entropy_coeff.fill_(ent)
 
-            stats = _update(cfg, net, data, advantage, loss_module, optimizer, buffer, memory_prefix)
+            stats = _update(cfg, net, data, advantage, loss_module, optimizer, buffer, memory_prefix, trunk)
             if workers > 1:
                 collector.update_policy_weights_()
             update_time = time.perf_counter() - t_update
@@ -197,6 +188,29 @@ def train_ppo(cfg: dict) -> dict:
         collector.shutdown()
 
     return write_summary(cfg, run_dir, frames_done, episodes)
+
+
+def make_ppo_loss(cfg: dict, net) -> tuple[ClipPPOLoss, TensorDictModuleBase]:
+    """``ClipPPOLoss`` over the actor and critic heads, and the shared trunk to run before it.
+
+    The actor and the critic share their trunk (the encoder, with the belief or the LSTM);
+    as two separate operators each minibatch would run it forward and backward twice. Run
+    once, before the loss, it gives the same gradients (the two losses' gradients add up in
+    the trunk either way) for half the trunk's cost.
+    """
+    operator = net.operator
+    loss_module = ClipPPOLoss(
+        operator.get_policy_head(),
+        operator.get_value_head(),
+        clip_epsilon=cfg["clip_eps"],
+        entropy_coeff=cfg["ent_coef"],
+        critic_coeff=cfg["vf_coef"],
+        loss_critic_type="l2",
+        # minibatches of whole env sequences (LSTM-PPO, the ablations) hold few episodes
+        # each: their advantages are normalised over the whole batch in _update instead
+        normalize_advantage=not _sequence_minibatches(net),
+    )
+    return loss_module, operator.module[0]
 
 
 def _memory_beliefs(net, data: TensorDictBase, prefix: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -234,8 +248,14 @@ def _normalized(advantage: torch.Tensor) -> torch.Tensor:
     return (advantage - advantage.mean()) / advantage.std().clamp_min(1e-8)
 
 
-def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer, memory_prefix=None) -> dict:
-    """PPO epochs over one batch; returns the mean losses of the last epoch."""
+def _update(
+    cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer, memory_prefix=None, trunk=None
+) -> dict:
+    """PPO epochs over one batch; returns the mean losses of the last epoch.
+
+    With ``trunk`` (see :func:`make_ppo_loss`), each minibatch runs the shared trunk once
+    and the loss runs only the heads.
+    """
     sums: dict[str, float] = {}
     count = 0
     params = net.trainable_parameters()
@@ -265,6 +285,8 @@ def _update(cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, b
                 root, _ = _memory_beliefs(net, batch, None if prefix is None else prefix[idx])
                 batch.set("belief", root)  # with gradients into the trained memory
             with set_recurrent_mode(net.recurrent):
+                if trunk is not None:
+                    batch = trunk(batch.clone(False))  # the features, with gradients into the trunk
                 out = loss_module(batch)
             loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
             optimizer.zero_grad(set_to_none=True)

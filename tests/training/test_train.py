@@ -160,3 +160,45 @@ def test_sequence_minibatches_normalise_advantages_over_the_whole_batch():
     assert abs(float(out.mean())) < 1e-6 and abs(float(out.std()) - 1) < 1e-5
     # the other sequences keep their (small, equal) values: no per-minibatch blow-up
     assert torch.allclose(out[0], out[2]) and float(out[0].abs().max()) < 0.2
+
+
+@pytest.mark.parametrize("agent", ["ppo", "elsllm", "lstm_ppo"])
+def test_shared_trunk_loss_gives_the_two_operator_gradients(agent):
+    from types import SimpleNamespace
+
+    from torchrl.collectors import Collector
+    from torchrl.modules import set_recurrent_mode
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+
+    from elsllm_rl.agents import get_agent
+    from elsllm_rl.training import make_training_env
+    from elsllm_rl.training.ppo_loop import make_ppo_loss
+
+    cfg = load_config([f"agent={agent}", *TINY[:-1]])
+    env = make_training_env(cfg, 2, 0)
+    net = get_agent(agent).build(env, SimpleNamespace(**cfg))
+    collector = Collector(env, net.actor, frames_per_batch=32, total_frames=32, auto_register_policy_transforms=False)
+    data = next(iter(collector)).reshape(2, -1)
+    collector.shutdown()
+    with torch.no_grad(), set_recurrent_mode(net.recurrent):
+        GAE(gamma=0.99, lmbda=0.95, value_network=net.critic, average_gae=False, deactivate_vmap=net.recurrent)(data)
+    kwargs = dict(clip_epsilon=0.2, entropy_coeff=0.01, critic_coeff=0.5, loss_critic_type="l2",
+                  normalize_advantage=not net.recurrent)
+    params = [p for p in net.operator.parameters() if p.requires_grad]
+
+    def grads(loss_fn):
+        for p in params:
+            p.grad = None
+        with set_recurrent_mode(net.recurrent):
+            out = loss_fn(data.clone())
+        (out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]).backward()
+        return [p.grad.clone() if p.grad is not None else torch.zeros_like(p) for p in params]
+
+    two_operators = ClipPPOLoss(net.actor, net.critic, **kwargs)
+    shared, trunk = make_ppo_loss({**cfg, "clip_eps": 0.2, "ent_coef": 0.01, "vf_coef": 0.5}, net)
+    reference = grads(two_operators)
+    once = grads(lambda td: shared(trunk(td)))
+    assert any(g.abs().sum() > 0 for g in once[:2])  # the trunk gets gradients
+    for a, b in zip(reference, once, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-4)
