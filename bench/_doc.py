@@ -18,3 +18,11 @@ def write_section(name: str, section: str) -> None:
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
     DOC.write_text(text)
+
+
+def publish(name: str, section: str, write: bool = True) -> None:
+    """Prints a benchmark's section and, with ``write``, puts it into docs/benchmarks.md."""
+    print()
+    print(section)
+    if write:
+        write_section(name, section)

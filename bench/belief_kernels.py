@@ -24,7 +24,7 @@ import time
 import torch
 from tensordict import TensorDict
 
-from _doc import write_section
+from _doc import publish
 from belief_throughput import collect_tokens
 
 from elsllm_rl.modules import FrozenLanguageModel, make_kebse
@@ -121,11 +121,7 @@ def main() -> None:
     for name, cos in fidelity.items():
         lines.append(f"| {name} | {cos.mean():.6f} | {cos.min():.6f} | {int((cos < 0.99).sum())} |")
     lines += ["", f"`reference` vs `decode`: largest absolute difference {exact:.1e} (float rounding)."]
-    section = "\n".join(lines)
-    print()
-    print(section)
-    if not args.no_doc:
-        write_section("belief_kernels", section)
+    publish("belief_kernels", "\n".join(lines), write=not args.no_doc)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ import time
 import torch
 from torchrl.collectors import Collector
 
-from _doc import write_section
+from _doc import publish
 
 from elsllm_rl.evaluation.trained_agent import load_trained_agent
 from elsllm_rl.training import load_config, train
@@ -116,11 +116,7 @@ def main() -> None:
             f"| {label} | {e2e} | {collect[label]:.2f} | {trained[agent]['update']:.2f} | {late[label]:.0f} | "
             f"{late[label] / ppo:.2f} |"
         )
-    section = "\n".join(lines)
-    print()
-    print(section)
-    if not args.no_doc:
-        write_section("main_job_throughput", section)
+    publish("main_job_throughput", "\n".join(lines), write=not args.no_doc)
 
 
 if __name__ == "__main__":

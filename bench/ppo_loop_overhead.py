@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from _doc import write_section
+from _doc import publish
 
 from elsllm_rl.agents.common import actor_head, critic_head
 from elsllm_rl.envs.minigrid import make_minigrid, minigrid_observation_range
@@ -153,11 +153,7 @@ def main() -> None:
             f"| {name} | {c:.3f} | {u:.3f} | {frames / (c + u):.0f} | {c / plain[0]:.2f} | {u / plain[1]:.2f} | "
             f"{(plain[0] + plain[1]) / (c + u):.2f} |"
         )
-    section = "\n".join(lines)
-    print()
-    print(section)
-    if not args.no_doc:
-        write_section("ppo_loop_overhead", section)
+    publish("ppo_loop_overhead", "\n".join(lines), write=not args.no_doc)
 
 
 if __name__ == "__main__":

@@ -26,9 +26,9 @@ def env_transforms(cfg) -> list[Transform]:
             jlp_scale="jl",
             similarity="cosine",
             seed=cfg.kebse_seed,
-            step_kernel=getattr(cfg, "belief_step_kernel", "decode"),
-            start_cache=getattr(cfg, "belief_start_cache", 1024),
-            lm_dtype=getattr(cfg, "lm_dtype", "float32"),
+            step_kernel=cfg.belief_step_kernel,
+            start_cache=cfg.belief_start_cache,
+            lm_dtype=cfg.lm_dtype,
         ),
     ]
 

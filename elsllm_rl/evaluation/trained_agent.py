@@ -11,6 +11,7 @@ from torchrl.envs import EnvBase
 
 from elsllm_rl.agents import get_agent
 from elsllm_rl.training.checkpoint import CHECKPOINT_NAME
+from elsllm_rl.training.config import default_config
 from elsllm_rl.training.training_env import make_training_env
 
 __all__ = ["TrainedAgent", "load_trained_agent"]
@@ -55,7 +56,8 @@ def load_trained_agent(
     if not path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} holds no {CHECKPOINT_NAME}: not a run directory of recipes/train.py")
     state = torch.load(path, weights_only=False)
-    cfg = {**state["config"], **(overrides or {})}
+    # keys a checkpoint predates take their train.yaml defaults, as when resuming
+    cfg = {**default_config(), **state["config"], **(overrides or {})}
     spec = get_agent(cfg["agent"])
     env = make_training_env(cfg, num_envs, seed)
     args = SimpleNamespace(**cfg)

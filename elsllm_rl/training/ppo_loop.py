@@ -154,7 +154,7 @@ def train_ppo(cfg: dict) -> dict:
             ent = _linear(cfg["ent_coef"], cfg["ent_coef_final"], progress_frac)
             loss_module.entropy_coeff.fill_(ent)
 
-            stats = _update(cfg, net, data, advantage, loss_module, optimizer, buffer, memory_prefix, trunk)
+            stats = _update(cfg, net, data, advantage, trunk, loss_module, optimizer, buffer, memory_prefix)
             if workers > 1:
                 collector.update_policy_weights_()
             update_time = time.perf_counter() - t_update
@@ -249,12 +249,12 @@ def _normalized(advantage: torch.Tensor) -> torch.Tensor:
 
 
 def _update(
-    cfg, net, data: TensorDictBase, advantage, loss_module, optimizer, buffer, memory_prefix=None, trunk=None
+    cfg, net, data: TensorDictBase, advantage, trunk, loss_module, optimizer, buffer, memory_prefix=None
 ) -> dict:
     """PPO epochs over one batch; returns the mean losses of the last epoch.
 
-    With ``trunk`` (see :func:`make_ppo_loss`), each minibatch runs the shared trunk once
-    and the loss runs only the heads.
+    Each minibatch runs the shared ``trunk`` once, then the loss over the heads (see
+    :func:`make_ppo_loss`).
     """
     sums: dict[str, float] = {}
     count = 0
@@ -285,9 +285,7 @@ def _update(
                 root, _ = _memory_beliefs(net, batch, None if prefix is None else prefix[idx])
                 batch.set("belief", root)  # with gradients into the trained memory
             with set_recurrent_mode(net.recurrent):
-                if trunk is not None:
-                    batch = trunk(batch.clone(False))  # the features, with gradients into the trunk
-                out = loss_module(batch)
+                out = loss_module(trunk(batch))  # the features, with gradients into the trunk
             loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

@@ -405,7 +405,7 @@ class IncrementalTransformer:
         # the new key/value of env r, head j goes to row r*H + j, slot length[r] of the flat cache
         flat_rows = (env_rows[:, None] * heads + torch.arange(heads)).reshape(-1)
         flat_slots = length.repeat_interleave(heads)
-        scale = hd**-0.5
+        scale = torch.tensor(hd**-0.5)
         for li, (blk, fast) in enumerate(zip(self._blocks, self._decode_blocks, strict=True)):
             x = F.layer_norm(h, (d,), blk.ln1_w, blk.ln1_b, w.eps) if w.kind == "pre_ln" else h
             q, k, v = fast.qkv(x).view(n, 3, heads, hd).unbind(1)
@@ -416,7 +416,7 @@ class IncrementalTransformer:
             k_used = keys[:, :, :span] if rows is None else keys[rows, :, :span]  # (N, H, S, hd)
             v_used = values[:, :, :span] if rows is None else values[rows, :, :span]
             scores = torch.matmul(q.unsqueeze(2), k_used.transpose(-1, -2)).squeeze(2)  # (N, H, S)
-            probs = torch.softmax(torch.addcmul(bias, scores, torch.tensor(scale)), dim=-1)
+            probs = torch.softmax(torch.addcmul(bias, scores, scale), dim=-1)
             att = torch.matmul(probs.unsqueeze(2), v_used).reshape(n, d)
             att = fast.out(att)
             if w.kind == "pre_ln":
