@@ -84,6 +84,13 @@ class ActorCritic:
     def policy(self):
         return self.collect_policy if self.collect_policy is not None else self.actor
 
+    def to(self, device: torch.device | str) -> ActorCritic:
+        """Moves the actor-critic (and a memory trained through the LM) to ``device``."""
+        self.operator.to(device)
+        if self.memory is not None:
+            self.memory.to(device)
+        return self
+
     def trainable_parameters(self) -> list:
         params = list(self.operator.parameters())
         if self.memory is not None:

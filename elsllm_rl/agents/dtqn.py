@@ -10,6 +10,7 @@ from torchrl.envs import CatFrames, EnvBase, Transform
 from torchrl.modules import EGreedyModule, QValueModule
 
 from elsllm_rl.agents.common import observation_bounds
+from elsllm_rl.device import resolve_device
 from elsllm_rl.modules.dtqn import DTQNContextActor, DTQNetwork, DTQNSequenceQ
 
 __all__ = ["DTQNAgent", "build", "env_transforms"]
@@ -34,11 +35,12 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
     shape, low, high = observation_bounds(env)
     # one env's action spec: the policy runs on any number of envs (collector workers too)
     n_actions = int(env.full_action_spec[env.action_key].space.n)
-    action_spec = Categorical(n_actions, dtype=torch.int64)
+    device = resolve_device(getattr(cfg, "device", None))
+    action_spec = Categorical(n_actions, dtype=torch.int64, device=device)
     net = DTQNetwork(
         shape, low, high, n_actions, context=cfg.dtqn_context, dim=cfg.dtqn_dim,
         layers=cfg.dtqn_layers, heads=cfg.dtqn_heads, obs_embed=cfg.dtqn_obs_embed, gating=cfg.dtqn_gating,
-    )
+    ).to(device)
     # epsilon anneals over the learning frames (after the random prefill), so a short run
     # does not spend its whole schedule during the prefill; the training loop steps it
     # only past dtqn_prefill
@@ -53,5 +55,5 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
         DTQNContextActor(net),
         QValueModule(action_space="categorical"),
         exploration,
-    )
+    ).to(device)
     return DTQNAgent(net=net, sequence_q=DTQNSequenceQ(net), policy=policy, exploration=exploration)

@@ -24,6 +24,7 @@ def env_transforms(cfg) -> list[Transform]:
             step_kernel=cfg.belief_step_kernel,
             start_cache=cfg.belief_start_cache,
             lm_dtype=cfg.lm_dtype,
+            device=getattr(cfg, "device", None),
         )
     ]
 

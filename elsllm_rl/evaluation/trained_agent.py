@@ -47,7 +47,8 @@ def load_trained_agent(
         seed: seed of the evaluation envs (env ``i`` gets ``seed + i``).
         overrides: config keys to change before the env is built, for the belief's
             execution (``belief_step_kernel``, ``belief_start_cache``, ``lm_dtype``); the
-            networks' shapes must not change.
+            networks' shapes must not change. The agent is rebuilt on the CPU, also for a
+            run trained with ``device=cuda``.
 
     Raises:
         FileNotFoundError: no checkpoint in ``run_dir``.
@@ -55,9 +56,10 @@ def load_trained_agent(
     path = pathlib.Path(run_dir) / CHECKPOINT_NAME
     if not path.is_file():
         raise FileNotFoundError(f"{str(run_dir)!r} holds no {CHECKPOINT_NAME}: not a run directory of recipes/train.py")
-    state = torch.load(path, weights_only=False)
+    state = torch.load(path, weights_only=False, map_location="cpu")
     # keys a checkpoint predates take their train.yaml defaults, as when resuming
     cfg = {**default_config(), **state["config"], **(overrides or {})}
+    cfg["device"] = "cpu"  # evaluation steps envs and the policy on the CPU, wherever the run trained
     spec = get_agent(cfg["agent"])
     env = make_training_env(cfg, num_envs, seed)
     args = SimpleNamespace(**cfg)

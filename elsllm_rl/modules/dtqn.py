@@ -115,7 +115,7 @@ class DTQNetwork(nn.Module):
         if t > self.context:
             raise ValueError(f"DTQN context is {self.context} positions, got sequences of {t}")
         x = self.embed(obs) + self.position.weight[:t]
-        causal = torch.ones(t, t, dtype=torch.bool).triu(1)
+        causal = torch.ones(t, t, dtype=torch.bool, device=x.device).triu(1)
         padding = ~mask
         for layer in self.layers:
             x = layer(x, causal, padding)
@@ -161,11 +161,11 @@ class DTQNContextActor(TensorDictModuleBase):
         frames = context.reshape(-1, k, *shape)
         n = frames.shape[0]
         real = (steps.reshape(n).long() + 1).clamp(max=k)  # frames of this episode in the context
-        j = torch.arange(k)
+        j = torch.arange(k, device=frames.device)
         src = (k - real[:, None] + j[None, :]).clamp(max=k - 1)  # left-align the real frames
-        aligned = frames[torch.arange(n)[:, None], src]
+        aligned = frames[torch.arange(n, device=frames.device)[:, None], src]
         mask = j[None, :] < real[:, None]
         q = self.net(aligned, mask)
-        current = q[torch.arange(n), real - 1]
+        current = q[torch.arange(n, device=q.device), real - 1]
         tensordict.set(self.out_keys[0], current.reshape(*tensordict.batch_size, -1))
         return tensordict

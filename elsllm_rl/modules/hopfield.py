@@ -154,9 +154,9 @@ class HopfieldRetrieval(TensorDictModuleBase):
             return self._retrieve(x)
         lead = x.shape[:-1]
         flat = x.detach().reshape(-1, x.shape[-1]).to(torch.float32).contiguous()
-        raw = flat.numpy()
+        raw = flat.cpu().numpy()
         keys = [hashlib.blake2b(row.tobytes(), digest_size=16).digest() for row in raw]
-        out = torch.empty(flat.shape[0], self.embedding_dim)
+        out = torch.empty(flat.shape[0], self.embedding_dim, device=flat.device)
         missing = []
         for i, key in enumerate(keys):
             hit = self._cache.get(key)
@@ -168,7 +168,7 @@ class HopfieldRetrieval(TensorDictModuleBase):
         self.cache_lookups += len(keys)
         self.cache_hits += len(keys) - len(missing)
         if missing:
-            idx = torch.tensor(missing)
+            idx = torch.tensor(missing, device=flat.device)
             fresh = self._retrieve(flat[idx])
             out[idx] = fresh
             for j, i in enumerate(missing):
@@ -205,9 +205,9 @@ class HopfieldRetrieval(TensorDictModuleBase):
     def _retrieve_streaming(self, x: torch.Tensor, chunk: int) -> torch.Tensor:
         """Softmax mix over vocabulary chunks with a running max (exact, bounded memory)."""
         n = x.shape[0]
-        m = torch.full((n, 1), -math.inf)
-        total = torch.zeros(n, 1)
-        acc = torch.zeros(n, self.embedding_dim)
+        m = torch.full((n, 1), -math.inf, device=x.device)
+        total = torch.zeros(n, 1, device=x.device)
+        acc = torch.zeros(n, self.embedding_dim, device=x.device)
         for start in range(0, self.embeddings.shape[0], chunk):
             rows = slice(start, start + chunk)
             s = self.beta * self._scores(x, rows)
@@ -239,6 +239,11 @@ class HopfieldRetrieval(TensorDictModuleBase):
             return rows[:, 0]
         w = torch.softmax(self.beta * best_vals, dim=-1)
         return (w.unsqueeze(-1) * rows).sum(1)
+
+    def _apply(self, fn, recurse: bool = True):
+        super()._apply(fn, recurse)
+        self._cache.clear()  # its rows live where the embeddings were
+        return self
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict.set(self.out_keys[0], self.retrieve(tensordict.get(self.in_keys[0])))

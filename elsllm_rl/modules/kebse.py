@@ -71,7 +71,7 @@ def make_kebse(
         lm = FrozenLanguageModel(lm, window=window, keep=keep, layer=layer, seed=seed, out_keys=[out_key])
     jlp = JohnsonLindenstraussProjection(
         token_dim, lm.width, scale=jlp_scale, seed=seed, in_keys=[in_key], out_keys=["query"]
-    )
+    ).to(lm.device)  # drawn on the CPU (the same P on every device), kept beside the LM
     if fold == "auto":
         fold = token_dim < lm.width
     mhn = HopfieldRetrieval(

@@ -54,7 +54,7 @@ def load_checkpoint(run_dir: pathlib.Path, cfg: dict) -> dict:
     path = pathlib.Path(run_dir) / CHECKPOINT_NAME
     if not path.is_file():
         raise FileNotFoundError(f"resume={str(run_dir)!r}: no {CHECKPOINT_NAME} there")
-    state = torch.load(path, weights_only=False)
+    state = torch.load(path, weights_only=False, map_location="cpu")  # a GPU run resumes anywhere
     saved, now = config_fingerprint(state["config"]), config_fingerprint(cfg)
     # A key the checkpoint predates matches when the run keeps its default value.
     defaults = default_config()

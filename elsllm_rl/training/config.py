@@ -16,7 +16,7 @@ DEFAULT_CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "recipes" / "
 #: or the optimisation): a resumed run may extend its budget or change its workers.
 RUN_ONLY_KEYS = frozenset(
     {"total_frames", "run_dir", "resume", "checkpoint_every", "loggers", "progress", "threads", "num_workers",
-     "belief_step_kernel", "belief_start_cache"}
+     "belief_step_kernel", "belief_start_cache", "device"}
 )
 
 #: keys whose value is one of a fixed set
@@ -152,6 +152,13 @@ def _validate(cfg: dict) -> None:
             raise ValueError(f"{key} must be true or false, got {cfg[key]!r}")
     if not isinstance(cfg["belief_start_cache"], int) or cfg["belief_start_cache"] < 0:
         raise ValueError(f"belief_start_cache must be an integer >= 0, got {cfg['belief_start_cache']!r}")
+    from elsllm_rl.device import resolve_device
+
+    # an unknown device, or a GPU this machine lacks
+    if resolve_device(cfg["device"]).type != "cpu" and cfg["num_workers"] > 1:
+        raise ValueError(
+            f"device={cfg['device']!r} runs with num_workers=1: one process holds the LM and the learner on the GPU"
+        )
     if cfg["threads"] is not None and (not isinstance(cfg["threads"], int) or cfg["threads"] < 1):
         raise ValueError(f"threads must be null or a positive integer, got {cfg['threads']!r}")
     loggers = cfg["loggers"]

@@ -14,6 +14,7 @@ from torchrl.data.replay_buffers.samplers import SliceSampler
 from torchrl.objectives import HardUpdate
 
 from elsllm_rl.agents.dtqn import build as build_dtqn
+from elsllm_rl.device import collector_devices, resolve_device
 from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
 from elsllm_rl.training.checkpoint import save_checkpoint, set_rng_states
 from elsllm_rl.training.dtqn_loss import DTQNLoss
@@ -127,8 +128,9 @@ def train_dtqn(cfg: dict) -> dict:
     start_iteration = 0 if state is None else state["iteration"]
     frames_done = 0 if state is None else state["frames"]
     env = make_training_env(cfg, cfg["num_envs"], cfg["seed"] * 1000 + start_iteration)
+    device = resolve_device(cfg["device"])
     agent = build_dtqn(env, SimpleNamespace(**cfg))
-    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"])
+    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"]).to(device)
     target_updater = HardUpdate(loss_module, value_network_update_interval=cfg["dtqn_target_update"])
     optimizer = torch.optim.Adam(loss_module.value_network_params.values(True, True), lr=cfg["dtqn_lr"])
     episodes = EpisodeLog()
@@ -145,7 +147,7 @@ def train_dtqn(cfg: dict) -> dict:
     prefill = max(cfg["dtqn_prefill"] - frames_done, 0)
     collector = Collector(
         env, agent.policy, frames_per_batch=frames_per_batch, total_frames=remaining or frames_per_batch,
-        init_random_frames=prefill, auto_register_policy_transforms=False,
+        init_random_frames=prefill, auto_register_policy_transforms=False, **collector_devices(device),
     )
     start_run_dir(run_dir, cfg)
     metrics = MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
@@ -174,7 +176,7 @@ def train_dtqn(cfg: dict) -> dict:
             losses, q_means = [], []
             if frames_done >= cfg["dtqn_prefill"]:
                 for _ in range(int(data.numel() * cfg["dtqn_updates_per_step"])):
-                    out = loss_module(sample_slices(buffer))
+                    out = loss_module(sample_slices(buffer).to(device))
                     optimizer.zero_grad(set_to_none=True)
                     out["loss"].backward()
                     torch.nn.utils.clip_grad_norm_(loss_module.value_network_params.values(True, True), cfg["dtqn_grad_clip"])

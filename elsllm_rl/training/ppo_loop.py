@@ -18,6 +18,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from elsllm_rl.agents import get_agent
+from elsllm_rl.device import collector_devices, resolve_device
 from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
 from elsllm_rl.training.checkpoint import save_checkpoint, set_rng_states
 from elsllm_rl.training.run_files import (
@@ -64,8 +65,9 @@ def train_ppo(cfg: dict) -> dict:
     # a resumed run reseeds its envs, so it does not replay the episodes it already saw
     env_seed = cfg["seed"] * 1000 + start_iteration
 
+    device = resolve_device(cfg["device"])
     env = make_training_env(cfg, envs_per_worker, env_seed)
-    net = agent_spec.build(env, SimpleNamespace(**cfg))
+    net = agent_spec.build(env, SimpleNamespace(**cfg)).to(device)
     if net.memory is not None and workers > 1:
         raise ValueError(
             f"agent={cfg['agent']} trains its memory in the policy and updates once per batch in one process: "
@@ -96,6 +98,7 @@ def train_ppo(cfg: dict) -> dict:
             frames_per_batch=frames_per_batch,
             total_frames=remaining or frames_per_batch,
             auto_register_policy_transforms=False,  # the agent's env transforms are explicit
+            **collector_devices(device),
         )
     else:
         from torchrl.weight_update import SharedMemWeightSyncScheme
@@ -118,7 +121,8 @@ def train_ppo(cfg: dict) -> dict:
     extra = extra_loggers(cfg, run_dir)
     minibatch = frames_per_batch // cfg["minibatches"]
     buffer = ReplayBuffer(
-        storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(), batch_size=minibatch
+        storage=LazyTensorStorage(frames_per_batch, device=device), sampler=SamplerWithoutReplacement(),
+        batch_size=minibatch,
     )
 
     progress = Progress(cfg, frames_done, {"ret": "episode_return", "succ": "success_rate"})

@@ -46,10 +46,13 @@ class BeliefTransform(Transform):
         **kebse_kwargs: the other options of :func:`~elsllm_rl.modules.make_kebse`
             (``keep``, ``layer``, ``jlp_scale``, ``similarity``, ``fold``, ``top_k``,
             ``chunk_size``, ``retrieval_cache``, ``seed``) and of the LM (``step_kernel``,
-            ``start_cache``, ``lm_dtype``). ``retrieval_cache`` defaults to 16384 here: the retrieval of
+            ``start_cache``, ``lm_dtype``, ``device``). ``retrieval_cache`` defaults to 16384 here: the retrieval of
             a token seen before is looked up, not recomputed; ``start_cache`` to 1024: the
             LM pass of an episode's first token seen before is looked up too, so a reset
-            of a few envs rarely costs a pass over the LM's weights.
+            of a few envs rarely costs a pass over the LM's weights. ``device`` (default the
+            CPU; ``"cuda"``, ``"auto"``) is where the projection, the retrieval and the LM
+            run: the token goes there and the belief comes back to the env's device, so
+            the envs keep stepping on the CPU.
 
     Examples:
         >>> from elsllm_rl import BeliefTransform, make_env
@@ -77,7 +80,7 @@ class BeliefTransform(Transform):
             raise ValueError(f"BeliefTransform takes one in_key and one out_key, got {in_keys}, {out_keys}")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
         allowed = {"keep", "layer", "jlp_scale", "similarity", "fold", "top_k", "chunk_size", "retrieval_cache", "seed",
-                   "step_kernel", "start_cache", "lm_dtype"}
+                   "step_kernel", "start_cache", "lm_dtype", "device"}
         unknown = sorted(set(kebse_kwargs) - allowed)
         if unknown:
             raise TypeError(f"BeliefTransform got unknown option(s) {unknown}; accepted: {sorted(allowed)}")
@@ -88,6 +91,7 @@ class BeliefTransform(Transform):
             lm, window=window, keep=kebse_kwargs.pop("keep", None), layer=kebse_kwargs.pop("layer", -1),
             seed=seed, out_keys=["belief"], step_kernel=kebse_kwargs.pop("step_kernel", "decode"),
             start_cache=kebse_kwargs.pop("start_cache", 1024), lm_dtype=kebse_kwargs.pop("lm_dtype", "float32"),
+            device=kebse_kwargs.pop("device", None),
         )
         self.beta = _check_beta(beta)
         self._kebse_kwargs = kebse_kwargs
@@ -95,6 +99,11 @@ class BeliefTransform(Transform):
         self._belief: torch.Tensor | None = None
         if token_dim is not None:
             self._build(token_dim)
+
+    @property
+    def device(self) -> torch.device:
+        """Where the KEBSE runs (the belief is returned on the env's device)."""
+        return self.lm.device
 
     @property
     def belief_dim(self) -> int:
@@ -132,12 +141,13 @@ class BeliefTransform(Transform):
                 "they would make every later belief of the episode NaN"
             )
         n = token.shape[0]
-        td = TensorDict({"token": token}, batch_size=[n])
+        device = self.lm.device
+        td = TensorDict({"token": token.to(device)}, batch_size=[n])
         if rows is not None:
-            td.set("env_index", rows)
+            td.set("env_index", rows.to(device))
         if is_init is not None:
-            td.set("is_init", is_init)
-        return self.kebse(td).get("belief")
+            td.set("is_init", is_init.to(device))
+        return self.kebse(td).get("belief").to(token.device)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch_shape = tensordict_reset.batch_size

@@ -76,3 +76,4 @@ final_window: 20480      # the paper's "final" figure: mean over the last 20,480
 loggers: []              # extra loggers: tensorboard, wandb (torchrl.record.loggers)
 progress: true           # tqdm progress bar
 threads: null            # torch threads per process (default: cores / workers)
+device: cpu              # cpu | cuda | cuda:N | auto: where the frozen LM, the retrieval and the learner run (envs step on the CPU)

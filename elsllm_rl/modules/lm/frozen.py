@@ -9,7 +9,12 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
-from elsllm_rl.modules.lm.incremental import IncrementalTransformer, TransformerWeights, cpu_supports_bf16
+from elsllm_rl.device import resolve_device
+from elsllm_rl.modules.lm.incremental import (
+    IncrementalTransformer,
+    TransformerWeights,
+    cpu_supports_bf16,
+)
 from elsllm_rl.modules.lm.loading import load_hf_model
 
 __all__ = ["DEFAULT_WINDOW", "FrozenLanguageModel"]
@@ -59,7 +64,11 @@ class FrozenLanguageModel(TensorDictModuleBase):
             :class:`~elsllm_rl.modules.lm.incremental.IncrementalTransformer`.
         lm_dtype: ``"float32"`` (default), ``"bfloat16"`` or ``"int8"`` linear layers in
             the step (opt-in reduced precision; see ``IncrementalTransformer``). A bf16
-            request on a CPU without bf16 instructions logs that it will be slow.
+            request on a CPU without bf16 instructions logs that it will be slow; int8 is
+            CPU-only.
+        device: where the weights, the per-env caches and the step run (``None``: the
+            CPU; ``"cuda"``, ``"auto"``: see :func:`~elsllm_rl.device.resolve_device`).
+            Inputs on another device are moved to it; the belief comes back on it.
 
     Examples:
         >>> import torch
@@ -85,21 +94,29 @@ class FrozenLanguageModel(TensorDictModuleBase):
         step_kernel: str = "decode",
         start_cache: int = 0,
         lm_dtype: str = "float32",
+        device: str | torch.device | None = None,
     ):
         super().__init__()
+        self.device = resolve_device(device)
         self.in_keys = ["lm_input"] if in_keys is None else list(in_keys)
         self.out_keys = ["belief"] if out_keys is None else list(out_keys)
         self.env_index_key = env_index_key
         self.is_init_key = is_init_key
         self.lm_name = str(lm)
+        self._seed = seed
+        self._shared_model = model is None  # the process-wide cached model: never changed in place
         # ``model``: run this (e.g. trainable) model instead of the cached frozen one
-        self.hf_model = load_hf_model(str(lm), seed) if model is None else model
+        if model is None:
+            self.hf_model = load_hf_model(str(lm), seed, str(self.device))
+        else:
+            self.hf_model = model.to(self.device)
+        self.device = self.hf_model.get_input_embeddings().weight.device
         weights = TransformerWeights.from_hf(self.hf_model)
         if window is None:
             window = min(DEFAULT_WINDOW, weights.max_positions)
             if window < DEFAULT_WINDOW:
                 logger.info("window=%d: the default %d exceeds %s's %d positions", window, DEFAULT_WINDOW, lm, window)
-        if lm_dtype == "bfloat16" and not cpu_supports_bf16():
+        if lm_dtype == "bfloat16" and self.device.type == "cpu" and not cpu_supports_bf16():
             logger.warning("lm_dtype='bfloat16': this CPU has no bf16 instructions (AVX512-BF16 or AMX); "
                            "bf16 matmuls are emulated and slower than float32")
         self.kernel = IncrementalTransformer(
@@ -124,6 +141,21 @@ class FrozenLanguageModel(TensorDictModuleBase):
         # The LM is frozen: whatever is asked, it stays in eval mode (no dropout).
         super().train(mode)
         self.hf_model.eval()
+        return self
+
+    def _apply(self, fn, recurse: bool = True):
+        # ``.to(device)``, ``.cuda()``, ``.cpu()``: the kernel and its caches follow the weights.
+        # The cached frozen model is shared by every FrozenLanguageModel of the process, so
+        # it is swapped for its cached copy on the target device rather than moved in place.
+        target = fn(torch.zeros(1)).device
+        if self._shared_model:
+            if target != self.device:
+                self.hf_model = load_hf_model(self.lm_name, self._seed, str(target))
+        else:
+            super()._apply(fn, recurse)
+        if target != self.device:
+            self.device = target
+            self.refresh()
         return self
 
     def allocate(self, batch_size: int) -> None:
@@ -152,8 +184,8 @@ class FrozenLanguageModel(TensorDictModuleBase):
         is_init = tensordict.get(self.is_init_key, None)
         if is_init is not None:
             init = is_init.reshape(-1).bool()
-            mask = torch.zeros(self.kernel.batch_size, dtype=torch.bool)
-            mask[rows if rows is not None else torch.arange(len(init))] = init
+            mask = torch.zeros(self.kernel.batch_size, dtype=torch.bool, device=init.device)
+            mask[rows if rows is not None else torch.arange(len(init), device=init.device)] = init
             self.kernel.reset(mask)
         h = self.kernel.step(e, rows)
         tensordict.set(self.out_keys[0], h.reshape(*lead, -1))

@@ -267,6 +267,12 @@ class IncrementalTransformer:
             raise ValueError(f"lm_dtype must be one of {LM_DTYPES}, got {lm_dtype!r}")
         if lm_dtype != "float32" and kernel != "decode":
             raise ValueError(f"lm_dtype={lm_dtype!r} needs kernel='decode'")
+        device = weights.position.device
+        if lm_dtype == "int8" and device.type != "cpu":
+            raise ValueError(
+                f"lm_dtype='int8' runs on the CPU only (fbgemm dynamic quantization); the LM is on {device}: "
+                "use lm_dtype=bfloat16 on a GPU"
+            )
         if start_cache < 0:
             raise ValueError(f"start_cache must be >= 0, got {start_cache}")
         if kernel not in KERNELS:
@@ -287,6 +293,7 @@ class IncrementalTransformer:
         if not 1 <= layer <= n_layers:
             raise ValueError(f"layer must be -1 or in 1..{n_layers}, got {layer}")
         self.weights = weights
+        self.device = device
         self.window = window
         self.keep = keep
         self.layer = layer
@@ -301,10 +308,21 @@ class IncrementalTransformer:
         self._set_blocks(weights)
         self._final_norm = weights.final_ln_w is not None and layer == n_layers
         self.batch_size = 0
-        self.length = torch.zeros(0, dtype=torch.long)
+        self.length = torch.zeros(0, dtype=torch.long, device=device)
 
     def refresh(self, weights: TransformerWeights) -> None:
-        """Uses new weights (of the same architecture): a trained LM after an update."""
+        """Uses new weights (of the same architecture): a trained LM after an update, or
+        the same LM moved to another device (the per-env caches follow it)."""
+        device = weights.position.device
+        if device != self.device:
+            if self.lm_dtype == "int8" and device.type != "cpu":
+                raise ValueError(f"lm_dtype='int8' runs on the CPU only; cannot move the LM to {device}")
+            self.device = device
+            self.length = self.length.to(device)
+            if self.batch_size:
+                self.keys = [k.to(device) for k in self.keys]
+                self.values = [v.to(device) for v in self.values]
+                self.history = self.history.to(device)
         self.weights = weights
         self._set_blocks(weights)
 
@@ -319,15 +337,16 @@ class IncrementalTransformer:
     def allocate(self, batch_size: int) -> None:
         """(Re)allocates empty caches for ``batch_size`` envs."""
         shape = (batch_size, self.heads, self.window, self.head_dim)
-        self.keys = [torch.zeros(shape) for _ in self._blocks]
-        self.values = [torch.zeros(shape) for _ in self._blocks]
-        self.history = torch.zeros(batch_size, self.window, self.width)
-        self.length = torch.zeros(batch_size, dtype=torch.long)
+        dev = self.device
+        self.keys = [torch.zeros(shape, device=dev) for _ in self._blocks]
+        self.values = [torch.zeros(shape, device=dev) for _ in self._blocks]
+        self.history = torch.zeros(batch_size, self.window, self.width, device=dev)
+        self.length = torch.zeros(batch_size, dtype=torch.long, device=dev)
         self.batch_size = batch_size
 
     def reset(self, mask: torch.Tensor) -> None:
         """Empties the caches of the envs where ``mask`` (shape ``(batch,)``) is ``True``."""
-        self.length = torch.where(mask.reshape(-1), 0, self.length)
+        self.length = torch.where(mask.reshape(-1).to(self.device), 0, self.length)
 
     # ------------------------------------------------------------------ compute
     def _act(self, x: torch.Tensor) -> torch.Tensor:
@@ -349,12 +368,13 @@ class IncrementalTransformer:
         place in the caches). Returns the belief hidden state ``(N, T, d)``.
         """
         n, t, d = e.shape
-        slots = start[:, None] + torch.arange(t)  # (N, T)
+        dev = e.device
+        slots = start[:, None] + torch.arange(t, device=dev)  # (N, T)
         h = self._embed(e, slots)
-        env_idx = torch.arange(n)[:, None].expand(n, t)
+        env_idx = torch.arange(n, device=dev)[:, None].expand(n, t)
         # Attend over the occupied slots only: 0..max(slot).
         span = int(slots.max()) + 1
-        hidden_slot = (torch.arange(span)[None, None, :] > slots[:, :, None]).unsqueeze(1)  # (N,1,T,S)
+        hidden_slot = (torch.arange(span, device=dev)[None, None, :] > slots[:, :, None]).unsqueeze(1)  # (N,1,T,S)
         hidden_slot = hidden_slot.expand(n, self.heads, t, span).reshape(n * self.heads, t, span)
         scale = self.head_dim**-0.5
         w = self.weights
@@ -399,13 +419,14 @@ class IncrementalTransformer:
         h = self._embed(e, length)
         span = int(length.max()) + 1
         # the keys at slots beyond an env's own length are stale: -inf before the softmax
-        hidden = torch.arange(span)[None, :] > length[:, None]  # (N, S)
-        bias = torch.zeros(n, 1, span).masked_fill_(hidden[:, None], float("-inf"))
-        env_rows = torch.arange(n) if rows is None else rows
+        dev = e.device
+        hidden = torch.arange(span, device=dev)[None, :] > length[:, None]  # (N, S)
+        bias = torch.zeros(n, 1, span, device=dev).masked_fill_(hidden[:, None], float("-inf"))
+        env_rows = torch.arange(n, device=dev) if rows is None else rows
         # the new key/value of env r, head j goes to row r*H + j, slot length[r] of the flat cache
-        flat_rows = (env_rows[:, None] * heads + torch.arange(heads)).reshape(-1)
+        flat_rows = (env_rows[:, None] * heads + torch.arange(heads, device=dev)).reshape(-1)
         flat_slots = length.repeat_interleave(heads)
-        scale = torch.tensor(hd**-0.5)
+        scale = torch.tensor(hd**-0.5, device=dev)
         for li, (blk, fast) in enumerate(zip(self._blocks, self._decode_blocks, strict=True)):
             x = F.layer_norm(h, (d,), blk.ln1_w, blk.ln1_b, w.eps) if w.kind == "pre_ln" else h
             q, k, v = fast.qkv(x).view(n, 3, heads, hd).unbind(1)
@@ -447,18 +468,22 @@ class IncrementalTransformer:
             raise ValueError(f"the LM expects embeddings of width {self.width}, got {e.shape[-1]}")
         if rows is None and e.shape[0] != self.batch_size:
             raise ValueError(f"{e.shape[0]} tokens for {self.batch_size} envs; pass rows for a subset")
+        e = e.to(self.device)
+        if rows is not None:
+            rows = rows.to(self.device)
         length = self.length if rows is None else self.length[rows]
         full = length >= self.window
         if bool(full.any()):
             self._reencode(full.nonzero().squeeze(-1) if rows is None else rows[full])
             length = self.length if rows is None else self.length[rows]
-        env_rows = torch.arange(self.batch_size) if rows is None else rows
+        env_rows = torch.arange(self.batch_size, device=self.device) if rows is None else rows
         self.history[env_rows, length] = e
         starts = self.start_cache_size > 0 and not bool(length.any())
         if starts:  # every token starts an episode: look the first-token passes up
-            keys = [e[i].numpy().tobytes() for i in range(e.shape[0])]
+            host = e.cpu().numpy()
+            keys = [host[i].tobytes() for i in range(e.shape[0])]
             cached = [self._start_cache.get(k) for k in keys]
-            hit = torch.tensor([c is not None for c in cached], dtype=torch.bool)
+            hit = torch.tensor([c is not None for c in cached], dtype=torch.bool, device=self.device)
             h = torch.empty_like(e)
             if bool(hit.any()):
                 h[hit] = self._restore_starts(env_rows[hit], [c for c in cached if c is not None])
@@ -504,7 +529,7 @@ class IncrementalTransformer:
         """Re-encodes the last ``keep`` tokens of full envs at positions ``0..keep-1``."""
         recent = self.history[rows, self.window - self.keep :].clone()
         self.history[rows, : self.keep] = recent
-        self._run(recent, torch.zeros(len(rows), dtype=torch.long), rows)
+        self._run(recent, torch.zeros(len(rows), dtype=torch.long, device=self.device), rows)
         self.length[rows] = self.keep
 
     @staticmethod

@@ -1,6 +1,7 @@
 """Loading the frozen language model: the embedded MiniLM, a tiny test config, or a directory."""
 from __future__ import annotations
 
+import copy
 import functools
 import importlib.util
 import logging
@@ -64,14 +65,16 @@ def _quiet_transformers() -> None:
     hf_logging.set_verbosity_error()
 
 
-@functools.lru_cache(maxsize=4)
-def load_hf_model(lm: str, seed: int = 0) -> torch.nn.Module:
-    """Loads a frozen Hugging Face base model (no LM head), once per process.
+@functools.lru_cache(maxsize=8)
+def load_hf_model(lm: str, seed: int = 0, device: str = "cpu") -> torch.nn.Module:
+    """Loads a frozen Hugging Face base model (no LM head), once per process and device.
 
     Args:
         lm: ``"minilm"``, ``"tiny"``, ``"tiny-gpt2"`` or a model directory (see
             :func:`resolve_lm`).
         seed: seed of the random initialisation of the tiny configs.
+        device: where its weights live (``"cpu"``, ``"cuda:0"``, ...): a copy of the CPU
+            model, itself cached, so that the CPU one stays where other users expect it.
 
     Returns:
         The base model in eval mode with every parameter frozen; BERT-style encoders get
@@ -84,6 +87,8 @@ def load_hf_model(lm: str, seed: int = 0) -> torch.nn.Module:
     """
     from transformers import AutoConfig, AutoModel
 
+    if torch.device(device).type != "cpu":
+        return copy.deepcopy(load_hf_model(lm, seed)).to(device)
     _quiet_transformers()
     name = resolve_lm(lm)
     if name in TINY_CONFIGS:

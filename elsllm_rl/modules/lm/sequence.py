@@ -60,7 +60,9 @@ def recompute_over_slices(
     p = 0 if prefix_embeddings is None else prefix_embeddings.shape[1]
     full = embeddings if p == 0 else torch.cat([prefix_embeddings, embeddings], 1)
     c = context_lengths(steps, window, keep)  # (N, T)
-    times = torch.arange(t)[None, :] + p  # time index of each step in `full`
+    dev = embeddings.device
+    steps = steps.to(dev)
+    times = torch.arange(t, device=dev)[None, :] + p  # time index of each step in `full`
     start = times - (c - 1)  # time index where each step's context begins
     if bool((start < 0).any()):
         raise ValueError(
@@ -68,17 +70,17 @@ def recompute_over_slices(
             f"{window - 1} preceding steps as prefix_embeddings"
         )
     # A new segment begins where the context start moves (episode start or re-encode).
-    new_segment = torch.ones(n, t, dtype=torch.bool)
+    new_segment = torch.ones(n, t, dtype=torch.bool, device=dev)
     new_segment[:, 1:] = start[:, 1:] != start[:, :-1]
     seg_env, seg_col = new_segment.nonzero(as_tuple=True)
     seg_start = start[seg_env, seg_col]
     seg_id = torch.cumsum(new_segment.reshape(-1), 0).reshape(n, t) - 1  # segment of each step
-    seg_end = torch.full((len(seg_env),), -1, dtype=torch.long).scatter_reduce(
+    seg_end = torch.full((len(seg_env),), -1, dtype=torch.long, device=dev).scatter_reduce(
         0, seg_id.reshape(-1), times.expand(n, t).reshape(-1), reduce="amax"
     )
     length = seg_end - seg_start + 1
     width = int(length.max())
-    offsets = torch.arange(width)[None, :]
+    offsets = torch.arange(width, device=dev)[None, :]
     index = (seg_start[:, None] + offsets).clamp(max=p + t - 1)  # (S, L) time indices
     batch = full[seg_env[:, None], index]
     batch = batch * (offsets < length[:, None]).unsqueeze(-1).to(batch.dtype)
