@@ -1,0 +1,174 @@
+"""The hidden state of the world, read from the simulator: what a belief probe decodes.
+
+Each reader follows one gymnasium env through its episodes and, at every step, returns
+the true latent variables behind the observation ``o_t``. They are chosen so that the
+agent's current view does not always show them:
+
+MiniGrid (read from ``env.unwrapped``):
+
+- ``pos_x``, ``pos_y`` (continuous): the agent's absolute cell. The 7x7 egocentric view
+  never shows it directly.
+- ``direction`` (4 classes): the agent's absolute heading (0 east, 1 south, 2 west, 3
+  north). The view is egocentric, so only the surroundings hint at it.
+- ``carrying_key`` (2 classes): the agent holds the key (tasks with a key). The view shows
+  a carried object only in the cell under the agent.
+- ``door_<color>_open`` / ``door_<color>_locked`` (2 classes): each door's state (locked
+  only for doors locked at the start: DoorKey, Unlock).
+- ``key_seen``, ``door_<color>_seen`` (2 classes): the object has been in the view at
+  some step of this episode so far.
+- ``key_since_seen``, ``door_<color>_since_seen`` (continuous): steps since the object
+  was last in view, capped at ``SINCE_CAP`` (the cap also stands for "not yet seen").
+
+RandomMaze (read from :class:`~elsllm_rl.envs.random_maze.RandomMazeEnv`):
+
+- ``pos_row``, ``pos_col`` (continuous): the agent's absolute cell (the 9x9 crop is
+  centred on the agent and mazes are 5..25 cells wide).
+- ``goal_dx``, ``goal_dy`` (continuous): the goal's offset from the agent in cells.
+- ``goal_direction`` (8 classes): the compass sector of that offset (0 east, counter
+  clockwise in steps of 45 degrees, rows growing downwards).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SINCE_CAP", "LatentReader", "MiniGridLatents", "RandomMazeLatents", "Target", "latent_reader"]
+
+#: the cap of the ``*_since_seen`` targets (and their value before the first sighting)
+SINCE_CAP = 64
+
+_KEY, _DOOR = 5, 4  # minigrid OBJECT_TO_IDX
+
+
+@dataclass(frozen=True)
+class Target:
+    """A latent variable: its name, ``"continuous"`` (ridge, R²) or ``"discrete"`` (logistic,
+    accuracy), and the number of classes of a discrete one."""
+
+    name: str
+    kind: str
+    classes: int = 0
+
+
+class LatentReader:
+    """Reads one env's latent variables step by step (base class).
+
+    ``start(env)`` is called on the first observation of an episode and ``read(env)`` on
+    every observation (the first one included, after ``start``); both take the gymnasium
+    env the observation came from.
+    """
+
+    targets: tuple[Target, ...] = ()
+
+    def start(self, env) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def read(self, env) -> dict[str, float]:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+class MiniGridLatents(LatentReader):
+    """MiniGrid's latents (module docstring); the doors and the key are those of the layout
+    the env holds when the reader is built (after a reset; every task of the suite keeps
+    their number and colours across episodes)."""
+
+    def __init__(self, env):
+        grid = env.unwrapped
+        objects = [o for o in grid.grid.grid if o is not None and o.type in ("door", "key")]
+        self.has_key = any(o.type == "key" for o in objects) or (
+            grid.carrying is not None and grid.carrying.type == "key"
+        )
+        self.door_colors = sorted({o.color for o in objects if o.type == "door"})
+        self.locked_colors = sorted({o.color for o in objects if o.type == "door" and o.is_locked})
+        targets = [Target("pos_x", "continuous"), Target("pos_y", "continuous"), Target("direction", "discrete", 4)]
+        if self.has_key:
+            targets += [Target("carrying_key", "discrete", 2), Target("key_seen", "discrete", 2),
+                        Target("key_since_seen", "continuous")]
+        for color in self.door_colors:
+            targets.append(Target(f"door_{color}_open", "discrete", 2))
+            if color in self.locked_colors:
+                targets.append(Target(f"door_{color}_locked", "discrete", 2))
+            targets += [Target(f"door_{color}_seen", "discrete", 2), Target(f"door_{color}_since_seen", "continuous")]
+        self.targets = tuple(targets)
+        self._since: dict[str, int] = {}
+
+    def start(self, env) -> None:
+        self._since = {}
+
+    def _visible(self, env) -> set[str]:
+        from minigrid.core.constants import IDX_TO_COLOR
+
+        image = env.unwrapped.gen_obs()["image"]
+        seen = set()
+        if (image[..., 0] == _KEY).any():
+            seen.add("key")
+        for color_idx in np.unique(image[..., 1][image[..., 0] == _DOOR]):
+            seen.add(f"door_{IDX_TO_COLOR[int(color_idx)]}")
+        return seen
+
+    def read(self, env) -> dict[str, float]:
+        grid = env.unwrapped
+        visible = self._visible(env)
+        for name in list(self._since):
+            self._since[name] += 1
+        for name in visible:
+            self._since[name] = 0
+        out = {"pos_x": float(grid.agent_pos[0]), "pos_y": float(grid.agent_pos[1]), "direction": float(grid.agent_dir)}
+        doors = {o.color: o for o in grid.grid.grid if o is not None and o.type == "door"}
+        if self.has_key:
+            out["carrying_key"] = float(grid.carrying is not None and grid.carrying.type == "key")
+            self._seen_targets(out, "key")
+        for color in self.door_colors:
+            door = doors.get(color)
+            out[f"door_{color}_open"] = float(door is not None and door.is_open)
+            if color in self.locked_colors:
+                out[f"door_{color}_locked"] = float(door is not None and door.is_locked)
+            self._seen_targets(out, f"door_{color}")
+        return out
+
+    def _seen_targets(self, out: dict, name: str) -> None:
+        since = self._since.get(name)
+        out[f"{name}_seen"] = float(since is not None)
+        out[f"{name}_since_seen"] = float(SINCE_CAP if since is None else min(since, SINCE_CAP))
+
+
+class RandomMazeLatents(LatentReader):
+    """RandomMaze's latents (module docstring)."""
+
+    targets = (
+        Target("pos_row", "continuous"), Target("pos_col", "continuous"),
+        Target("goal_dx", "continuous"), Target("goal_dy", "continuous"),
+        Target("goal_direction", "discrete", 8),
+    )
+
+    def start(self, env) -> None:
+        pass
+
+    def read(self, env) -> dict[str, float]:
+        maze = env.unwrapped
+        row, col = (int(v) for v in maze.agent)
+        d_row, d_col = (int(g) - int(a) for g, a in zip(maze.goal, maze.agent, strict=True))
+        angle = math.atan2(-d_row, d_col)  # rows grow downwards: up is +y
+        sector = int(round(angle / (math.pi / 4))) % 8
+        return {
+            "pos_row": float(row), "pos_col": float(col), "goal_dx": float(d_col), "goal_dy": float(d_row),
+            "goal_direction": float(sector),
+        }
+
+
+def latent_reader(env) -> LatentReader:
+    """The reader for a gymnasium env of the suite (MiniGrid or RandomMaze).
+
+    Raises:
+        ValueError: an env whose latent state this module does not read (Procgen).
+    """
+    from elsllm_rl.envs.random_maze import RandomMazeEnv
+
+    base = env.unwrapped
+    if isinstance(base, RandomMazeEnv):
+        return RandomMazeLatents()
+    if hasattr(base, "agent_pos") and hasattr(base, "grid"):
+        return MiniGridLatents(env)
+    raise ValueError(f"no latent reader for {type(base).__name__}: probes read MiniGrid and RandomMaze states")
