@@ -12,12 +12,14 @@ MiniGrid (read from ``env.unwrapped``):
   north). The view is egocentric, so only the surroundings hint at it.
 - ``carrying_key`` (2 classes): the agent holds the key (tasks with a key). The view shows
   a carried object only in the cell under the agent.
-- ``door_<color>_open`` / ``door_<color>_locked`` (2 classes): each door's state (locked
-  only for doors locked at the start: DoorKey, Unlock).
-- ``key_seen``, ``door_<color>_seen`` (2 classes): the object has been in the view at
-  some step of this episode so far.
-- ``key_since_seen``, ``door_<color>_since_seen`` (continuous): steps since the object
-  was last in view, capped at ``SINCE_CAP`` (the cap also stands for "not yet seen").
+- ``door_open`` / ``door_locked`` (2 classes): the door's state (locked only for a door
+  locked at the start: DoorKey, Unlock). Tasks with several doors name them by colour,
+  ``door_red_open``, ``door_blue_open`` (RedBlueDoors); a single door is ``door`` whatever
+  its colour (Unlock draws it per episode).
+- ``key_seen``, ``door_seen`` (2 classes): the object has been in the view at some step of
+  this episode so far.
+- ``key_since_seen``, ``door_since_seen`` (continuous): steps since the object was last in
+  view, capped at ``SINCE_CAP`` (the cap also stands for "not yet seen").
 
 RandomMaze (read from :class:`~elsllm_rl.envs.random_maze.RandomMazeEnv`):
 
@@ -70,9 +72,9 @@ class LatentReader:
 
 
 class MiniGridLatents(LatentReader):
-    """MiniGrid's latents (module docstring); the doors and the key are those of the layout
-    the env holds when the reader is built (after a reset; every task of the suite keeps
-    their number and colours across episodes)."""
+    """MiniGrid's latents (module docstring). The doors are those of the layout the env
+    holds when the reader is built (after a reset): every task of the suite keeps their
+    number across episodes, and the colours too where there are several."""
 
     def __init__(self, env):
         grid = env.unwrapped
@@ -80,17 +82,20 @@ class MiniGridLatents(LatentReader):
         self.has_key = any(o.type == "key" for o in objects) or (
             grid.carrying is not None and grid.carrying.type == "key"
         )
-        self.door_colors = sorted({o.color for o in objects if o.type == "door"})
-        self.locked_colors = sorted({o.color for o in objects if o.type == "door" and o.is_locked})
+        doors = [o for o in objects if o.type == "door"]
+        # label -> colour to match (None: the only door, any colour)
+        self.doors = {"door": None} if len(doors) == 1 else {f"door_{o.color}": o.color for o in doors}
+        self.locked = {label for label, color in self.doors.items()
+                       if any(o.is_locked for o in doors if color is None or o.color == color)}
         targets = [Target("pos_x", "continuous"), Target("pos_y", "continuous"), Target("direction", "discrete", 4)]
         if self.has_key:
             targets += [Target("carrying_key", "discrete", 2), Target("key_seen", "discrete", 2),
                         Target("key_since_seen", "continuous")]
-        for color in self.door_colors:
-            targets.append(Target(f"door_{color}_open", "discrete", 2))
-            if color in self.locked_colors:
-                targets.append(Target(f"door_{color}_locked", "discrete", 2))
-            targets += [Target(f"door_{color}_seen", "discrete", 2), Target(f"door_{color}_since_seen", "continuous")]
+        for label in sorted(self.doors):
+            targets.append(Target(f"{label}_open", "discrete", 2))
+            if label in self.locked:
+                targets.append(Target(f"{label}_locked", "discrete", 2))
+            targets += [Target(f"{label}_seen", "discrete", 2), Target(f"{label}_since_seen", "continuous")]
         self.targets = tuple(targets)
         self._since: dict[str, int] = {}
 
@@ -104,8 +109,10 @@ class MiniGridLatents(LatentReader):
         seen = set()
         if (image[..., 0] == _KEY).any():
             seen.add("key")
-        for color_idx in np.unique(image[..., 1][image[..., 0] == _DOOR]):
-            seen.add(f"door_{IDX_TO_COLOR[int(color_idx)]}")
+        colors = {IDX_TO_COLOR[int(c)] for c in np.unique(image[..., 1][image[..., 0] == _DOOR])}
+        for label, color in self.doors.items():
+            if colors and (color is None or color in colors):
+                seen.add(label)
         return seen
 
     def read(self, env) -> dict[str, float]:
@@ -116,16 +123,16 @@ class MiniGridLatents(LatentReader):
         for name in visible:
             self._since[name] = 0
         out = {"pos_x": float(grid.agent_pos[0]), "pos_y": float(grid.agent_pos[1]), "direction": float(grid.agent_dir)}
-        doors = {o.color: o for o in grid.grid.grid if o is not None and o.type == "door"}
+        doors = [o for o in grid.grid.grid if o is not None and o.type == "door"]
         if self.has_key:
             out["carrying_key"] = float(grid.carrying is not None and grid.carrying.type == "key")
             self._seen_targets(out, "key")
-        for color in self.door_colors:
-            door = doors.get(color)
-            out[f"door_{color}_open"] = float(door is not None and door.is_open)
-            if color in self.locked_colors:
-                out[f"door_{color}_locked"] = float(door is not None and door.is_locked)
-            self._seen_targets(out, f"door_{color}")
+        for label, color in self.doors.items():
+            door = next((o for o in doors if color is None or o.color == color), None)
+            out[f"{label}_open"] = float(door is not None and door.is_open)
+            if label in self.locked:
+                out[f"{label}_locked"] = float(door is not None and door.is_locked)
+            self._seen_targets(out, label)
         return out
 
     def _seen_targets(self, out: dict, name: str) -> None:

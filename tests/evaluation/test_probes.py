@@ -92,12 +92,12 @@ def test_minigrid_latents_follow_the_episode():
     data = collect_probe_data("DoorKey-5x5", num_envs=3, steps=80, seed=0, env_options={"obs_mode": "symbolic"})
     names = [t.name for t in data.targets]
     assert names[:3] == ["pos_x", "pos_y", "direction"]
-    assert {"carrying_key", "key_seen", "key_since_seen", "door_yellow_open", "door_yellow_locked"} <= set(names)
+    assert {"carrying_key", "key_seen", "key_since_seen", "door_open", "door_locked", "door_seen"} <= set(names)
     assert data.tokens.shape == (3, 80, 7 + 7 * 7 * 3)
     assert torch.equal(data.is_init[:, 0], torch.ones(3, dtype=torch.bool))
     assert (data.tokens[data.is_init][:, :7] == 0).all()  # no previous action at an episode start
     assert data.latents["direction"].min() >= 0 and data.latents["direction"].max() <= 3
-    seen, since = data.latents["door_yellow_seen"], data.latents["door_yellow_since_seen"]
+    seen, since = data.latents["door_seen"], data.latents["door_since_seen"]
     assert ((since < SINCE_CAP) <= (seen == 1)).all()  # seen within the cap -> seen
     for i in range(3):
         for t in range(1, 80):
@@ -106,6 +106,15 @@ def test_minigrid_latents_follow_the_episode():
                 assert data.episode[i, t] == data.episode[i, t - 1]
             else:
                 assert data.episode[i, t] == data.episode[i, t - 1] + 1 or i > 0
+
+
+def test_door_names_follow_the_task():
+    """Unlock draws its door's colour per episode (one name for it); RedBlueDoors names two."""
+    unlock = collect_probe_data("Unlock", num_envs=4, steps=5, env_options={"obs_mode": "symbolic"})
+    assert "door_open" in unlock.latents and "door_locked" in unlock.latents
+    doors = collect_probe_data("RedBlueDoors-6x6", num_envs=2, steps=5, env_options={"obs_mode": "symbolic"})
+    assert {"door_red_open", "door_blue_open", "door_red_seen"} <= set(doors.latents)
+    assert "carrying_key" not in doors.latents
 
 
 def test_random_maze_latents():
