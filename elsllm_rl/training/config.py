@@ -125,7 +125,7 @@ def _validate(cfg: dict) -> None:
         )
     check_env_options(str(cfg["env"]), cfg["env_options"])
     positive = ["total_frames", "num_envs", "num_workers", "rollout_len", "epochs", "minibatches", "features", "window",
-                "checkpoint_every", "final_window"]
+                "checkpoint_every", "final_window", "dtqn_target_update_frames"]
     for key in positive:
         if not isinstance(cfg[key], int) or isinstance(cfg[key], bool) or cfg[key] < 1:
             raise ValueError(f"{key} must be a positive integer, got {cfg[key]!r}")

@@ -31,7 +31,8 @@ from elsllm_rl.training.run_files import (
 )
 from elsllm_rl.training.training_env import make_training_env
 
-__all__ = ["exploration_frames", "make_slice_buffer", "planned_updates", "sample_slices", "slice_mask", "train_dtqn"]
+__all__ = ["exploration_frames", "make_slice_buffer", "planned_updates", "sample_slices", "slice_mask",
+           "target_update_interval", "train_dtqn"]
 
 logger = logging.getLogger(__name__)
 
@@ -79,14 +80,26 @@ def sample_slices(buffer: ReplayBuffer):
 
 def planned_updates(cfg: dict) -> int:
     """Gradient updates a DTQN run of ``cfg`` makes: one per ``1 / dtqn_updates_per_step``
-    frames after the random prefill (``dtqn_target_update`` counts these updates, so it
-    must be scaled with ``dtqn_updates_per_step`` to keep the paper's every-10k-env-steps).
+    frames after the random prefill.
 
     Examples:
         >>> planned_updates({"total_frames": 100_000, "dtqn_prefill": 10_000, "dtqn_updates_per_step": 0.0625})
         5625
     """
     return int(max(cfg["total_frames"] - cfg["dtqn_prefill"], 0) * cfg["dtqn_updates_per_step"])
+
+
+def target_update_interval(cfg: dict) -> int:
+    """Gradient updates between target-network copies: ``dtqn_target_update_frames`` env
+    frames (DTQN's paper counts 10k env steps) at ``dtqn_updates_per_step`` updates a frame.
+
+    Examples:
+        >>> target_update_interval({"dtqn_target_update_frames": 10_000, "dtqn_updates_per_step": 0.0625})
+        625
+        >>> target_update_interval({"dtqn_target_update_frames": 10_000, "dtqn_updates_per_step": 1.0})
+        10000
+    """
+    return max(1, round(cfg["dtqn_target_update_frames"] * cfg["dtqn_updates_per_step"]))
 
 
 def exploration_frames(frames_before: int, frames_after: int, prefill: int) -> int:
@@ -105,7 +118,7 @@ def train_dtqn(cfg: dict) -> dict:
 
     Defaults follow DTQN's paper and code (``dtqn_*`` keys of train.yaml): context 50,
     2 layers, 8 heads, d_model 128, Adam 3e-4, 32 slices a batch, a 500k-step buffer, a
-    hard target update every 10k updates, epsilon 1.0 -> 0.1 over the first 10% of the
+    hard target update every 10k env frames, epsilon 1.0 -> 0.1 over the first 10% of the
     frames that follow the 50k random steps, one update per environment step, gradient clip 1.0.
     Targets are Double Q-learning's (``dtqn_double_q=true``): with the plain
     ``max_a Q_target`` the sparse-reward MiniGrid runs of ``docs/results`` overestimated
@@ -117,12 +130,12 @@ def train_dtqn(cfg: dict) -> dict:
         raise ValueError("dtqn updates once per environment step from one process: use num_workers=1")
     torch.set_num_threads(int(cfg.get("threads") or os.cpu_count() or 1))
     torch.manual_seed(cfg["seed"])
-    if (updates := planned_updates(cfg)) < cfg["dtqn_target_update"]:
+    interval = target_update_interval(cfg)
+    if (updates := planned_updates(cfg)) < interval:
         logger.warning(
-            "dtqn_target_update=%d updates, but this run makes only %d: the target network is never refreshed "
-            "(with dtqn_updates_per_step=%g, %d updates are the paper's 10k env steps)",
-            cfg["dtqn_target_update"], updates, cfg["dtqn_updates_per_step"],
-            max(1, round(10_000 * cfg["dtqn_updates_per_step"])),
+            "dtqn_target_update_frames=%d is %d updates (at dtqn_updates_per_step=%g), but this run makes only %d "
+            "after its prefill: the target network is never refreshed",
+            cfg["dtqn_target_update_frames"], interval, cfg["dtqn_updates_per_step"], updates,
         )
 
     start_iteration = 0 if state is None else state["iteration"]
@@ -131,7 +144,7 @@ def train_dtqn(cfg: dict) -> dict:
     device = resolve_device(cfg["device"])
     agent = build_dtqn(env, SimpleNamespace(**cfg))
     loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"]).to(device)
-    target_updater = HardUpdate(loss_module, value_network_update_interval=cfg["dtqn_target_update"])
+    target_updater = HardUpdate(loss_module, value_network_update_interval=interval)
     optimizer = torch.optim.Adam(loss_module.value_network_params.values(True, True), lr=cfg["dtqn_lr"])
     episodes = EpisodeLog()
     if state is not None:

@@ -59,7 +59,7 @@ dtqn_gating: residual    # residual | gru
 dtqn_lr: 3.0e-4          # Adam
 dtqn_batch: 32           # slices per update
 dtqn_buffer: 500000      # replay capacity in steps
-dtqn_target_update: 10000  # gradient updates between hard target-network copies (10k env steps at 1 update per step; scale with dtqn_updates_per_step)
+dtqn_target_update_frames: 10000  # env frames between hard target-network copies (DTQN's paper: every 10k env steps, whatever dtqn_updates_per_step)
 dtqn_eps_start: 1.0
 dtqn_eps_end: 0.1
 dtqn_eps_fraction: 0.1   # epsilon decays over this fraction of the frames after dtqn_prefill

@@ -118,7 +118,7 @@ def test_dtqn_trains_and_writes_the_run_files(tmp_path):
     cfg = load_config([
         "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
         "total_frames=96", "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4",
-        "dtqn_target_update=10", f"run_dir={tmp_path / 'run'}", "progress=false",
+        "dtqn_target_update_frames=40", f"run_dir={tmp_path / 'run'}", "progress=false",
     ])
     summary = train(cfg)
     assert summary["frames"] == 96
@@ -132,7 +132,7 @@ def test_dtqn_trains_and_writes_the_run_files(tmp_path):
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["agent"] == "dtqn"
     resumed = load_config([*[f"{k}" for k in [
         "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
-        "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4", "dtqn_target_update=10",
+        "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4", "dtqn_target_update_frames=40",
         "progress=false"]], "total_frames=128", f"resume={tmp_path / 'run'}"])
     assert train(resumed)["frames"] == 128
 
@@ -141,13 +141,13 @@ def test_a_target_interval_the_run_never_reaches_is_warned(tmp_path, caplog):
     cfg = load_config([
         "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
         "total_frames=32", "dtqn_prefill=16", "dtqn_context=4", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=2",
-        "dtqn_updates_per_step=0.25", "dtqn_target_update=10", f"run_dir={tmp_path / 'run'}", "progress=false",
+        "dtqn_updates_per_step=0.25", "dtqn_target_update_frames=40", f"run_dir={tmp_path / 'run'}", "progress=false",
     ])
     assert planned_updates(cfg) == 4
     with caplog.at_level("WARNING", logger="elsllm_rl.training.dqn_loop"):
         train(cfg)
     assert "target network is never refreshed" in caplog.text
-    assert "2500 updates are the paper's 10k env steps" in caplog.text
+    assert "dtqn_target_update_frames=40 is 10 updates (at dtqn_updates_per_step=0.25)" in caplog.text
 
 
 def test_double_q_targets_value_the_online_argmax_with_the_target_network():

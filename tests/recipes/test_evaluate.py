@@ -19,7 +19,7 @@ TINY = [
     "env_options={obs_mode: symbolic}", "lm=tiny", "window=16", "num_envs=2", "rollout_len=16",
     "minibatches=2", "epochs=1", "features=16", "lstm_hidden=16", "progress=false", "total_frames=64",
     "dtqn_prefill=32", "dtqn_context=4", "dtqn_layers=1", "dtqn_heads=2", "dtqn_dim=16", "dtqn_batch=2",
-    "dtqn_updates_per_step=0.1", "dtqn_target_update=2",
+    "dtqn_updates_per_step=0.1", "dtqn_target_update_frames=20",
 ]
 
 
