@@ -13,6 +13,15 @@ each (their output goes to study.log in each run directory).
 ``report`` copies each run's metrics.csv, summary.json and config.json, draws one curve
 PNG per env (mean and min-max band over seeds) and writes a table of the final-window
 figures (mean ± std over seeds) to README.md in the output folder.
+
+``sweep run`` runs the tuning grid of recipes/configs/sweep.yaml (each agent's
+configurations x tasks x seeds, the same budget for all; resumable like ``run``) and
+``sweep report`` ranks each agent's configurations by the mean area under the return
+curve over tasks and seeds, writes the table, the chosen settings (chosen.yaml) and the
+sweep's CPU-hours:
+
+    .venv/bin/python recipes/study.py sweep run --agents ppo elsllm --root runs/sweep --jobs 2
+    .venv/bin/python recipes/study.py sweep report --root runs/sweep --out docs/results/sweep
 """
 from __future__ import annotations
 
@@ -26,6 +35,8 @@ import statistics
 import subprocess
 import sys
 from collections import defaultdict
+
+import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -146,6 +157,152 @@ def report(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------- the tuning sweep
+def load_grid(path: pathlib.Path) -> dict:
+    """recipes/configs/sweep.yaml, checked: every agent's grid has the same size."""
+    import yaml
+
+    grid = yaml.safe_load(pathlib.Path(path).read_text())
+    sizes = {agent: len(configs) for agent, configs in grid["grids"].items()}
+    if len(set(sizes.values())) > 1:
+        raise SystemExit(f"sweep grid {path}: every agent must try as many configurations, got {sizes}")
+    return grid
+
+
+def _sweep_frames(grid: dict, agent: str, task: str) -> int:
+    return int(grid["tasks"][task] * grid.get("frames_scale", {}).get(agent, 1.0))
+
+
+def _sweep_runs(grid: dict, agents: list[str], root: pathlib.Path):
+    """``(agent, config name, task, seed, run_dir, overrides)`` of every run, agent by agent."""
+    for agent in agents:
+        if agent not in grid["grids"]:
+            raise SystemExit(f"agent {agent!r} has no grid in the sweep file; grids: {', '.join(grid['grids'])}")
+        for name, settings in grid["grids"][agent].items():
+            for task in grid["tasks"]:
+                for seed in grid["seeds"]:
+                    overrides = [*grid.get("overrides", []), *(f"{k}={v}" for k, v in (settings or {}).items())]
+                    yield agent, name, task, seed, root / agent / name / f"{task}_s{seed}", overrides
+
+
+def sweep_run(args) -> int:
+    grid = load_grid(args.grid)
+    root = pathlib.Path(args.root)
+    threads = [f"threads={max(1, (os.cpu_count() or 1) // args.jobs)}"] if args.jobs > 1 else []
+    todo = []
+    for agent, _name, task, seed, run_dir, overrides in _sweep_runs(grid, args.agents, root):
+        frames = _sweep_frames(grid, agent, task)
+        summary = run_dir / "summary.json"
+        if summary.is_file() and json.loads(summary.read_text()).get("frames", 0) >= frames:
+            continue
+        where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
+        todo.append((run_dir, [sys.executable, str(ROOT / "recipes" / "train.py"), f"agent={agent}", f"env={task}",
+                               f"seed={seed}", f"total_frames={frames}", where, "progress=false", *threads,
+                               *overrides]))
+    print(f"[sweep] {len(todo)} runs to do", flush=True)
+    args.jobs = max(1, args.jobs)
+
+    def one(item) -> int:
+        run_dir, cmd = item
+        print("[sweep] " + " ".join(cmd[1:]), flush=True)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        with open(run_dir / "study.log", "a") as log:
+            code = subprocess.call(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        print(f"[sweep] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}", flush=True)
+        return code
+
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        codes = list(pool.map(one, todo))
+    return max(codes, default=0)
+
+
+def sweep_report(args) -> int:
+    sys.path.insert(0, str(ROOT))
+    import yaml
+
+    from elsllm_rl.evaluation import read_metrics, return_auc
+
+    grid = load_grid(args.grid)
+    root, out = pathlib.Path(args.root), pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    agents = [a for a in grid["grids"] if (root / a).is_dir()]
+    table: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    finals: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    seconds = defaultdict(float)
+    missing = []
+    rows_csv = []
+    for agent, name, task, seed, run_dir, _ in _sweep_runs(grid, agents, root):
+        frames = _sweep_frames(grid, agent, task)
+        summary = run_dir / "summary.json"
+        if not summary.is_file() or json.loads(summary.read_text()).get("frames", 0) < frames:
+            missing.append(str(run_dir))
+            continue
+        metrics = read_metrics(run_dir)
+        auc = return_auc(metrics, frames)
+        final = json.loads(summary.read_text())["final_return"]
+        table[(agent, name)][task].append(auc)
+        finals[(agent, name)][task].append(final)
+        seconds[agent] += float(np.nansum(metrics["time_collect"]) + np.nansum(metrics["time_update"]))
+        rows_csv.append({"agent": agent, "config": name, "task": task, "seed": seed, "frames": frames,
+                         "auc": f"{auc:.4f}", "final_return": f"{final:.4f}"})
+        dest = out / "runs" / agent / name / run_dir.name
+        dest.mkdir(parents=True, exist_ok=True)
+        for f in ("metrics.csv", "summary.json", "config.json"):
+            if (run_dir / f).is_file():
+                shutil.copy(run_dir / f, dest / f)
+    tasks = list(grid["tasks"])
+    budget = ", ".join(f"{t} {grid['tasks'][t]:,} frames" for t in tasks)
+    lines = [f"# Tuning sweep ({out.name})", "",
+             f"Each agent tries {len(next(iter(grid['grids'].values())))} configurations of "
+             f"`recipes/configs/sweep.yaml` on {budget} (DTQN: x{grid.get('frames_scale', {}).get('dtqn', 1.0)} of "
+             f"the frames), seeds {grid['seeds']}, symbolic view. Rule: the configuration with the largest mean area "
+             "under the return curve (AUC: the frame-weighted mean return over the run, `return_auc`) over the tasks "
+             "and seeds is the agent's choice. Cells: mean AUC over seeds (each seed's), and the mean final return "
+             "(last 20,480 frames).", "",
+             "| agent | configuration | " + " | ".join(f"{t} AUC" for t in tasks) + " | mean AUC | "
+             + " | ".join(f"{t} final" for t in tasks) + " | chosen |",
+             "| --- | --- | " + " | ".join("---" for _ in tasks) + " | --- | " + " | ".join("---" for _ in tasks)
+             + " | --- |"]
+    chosen = {}
+    for agent in agents:
+        complete = {name: statistics.mean(v for t in tasks for v in table[(agent, name)][t])
+                    for name in grid["grids"][agent]
+                    if all(len(table[(agent, name)][t]) == len(grid["seeds"]) for t in tasks)}
+        best = max(complete, key=complete.get) if len(complete) == len(grid["grids"][agent]) else None
+        if best is not None:
+            chosen[agent] = {"configuration": best, "settings": grid["grids"][agent][best] or {}}
+        for name in grid["grids"][agent]:
+            cells = []
+            for t in tasks:
+                v = table[(agent, name)][t]
+                cells.append(f"{statistics.mean(v):.3f} ({', '.join(f'{x:.2f}' for x in v)})" if v else "—")
+            fin = [f"{statistics.mean(finals[(agent, name)][t]):.3f}" if finals[(agent, name)][t] else "—"
+                   for t in tasks]
+            mean = f"{complete[name]:.3f}" if name in complete else "—"
+            mark = "**chosen**" if name == best else ""
+            lines.append(f"| {agent} | {name} | " + " | ".join(cells) + f" | {mean} | " + " | ".join(fin)
+                         + f" | {mark} |")
+    hours = {a: s / 3600 for a, s in seconds.items()}
+    lines += ["", "CPU time of the finished runs (their collection and update time, one torch thread each, two "
+              "runs at a time on 2 cores): " + ", ".join(f"{a} {h:.1f} h" for a, h in hours.items())
+              + f"; total {sum(hours.values()):.1f} CPU-hours."]
+    if missing:
+        lines += ["", f"Not finished yet ({len(missing)} runs): agents without a complete grid have no choice."]
+    lines += ["", "Commands:", "", "```", ".venv/bin/python recipes/study.py sweep run --agents "
+              + " ".join(agents) + f" --root {args.root} --jobs 2",
+              f".venv/bin/python recipes/study.py sweep report --root {args.root} --out {args.out}", "```"]
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+    (out / "chosen.yaml").write_text(yaml.safe_dump(chosen, sort_keys=False))
+    with (out / "sweep.csv").open("w", newline="") as f:
+        import csv
+
+        writer = csv.DictWriter(f, fieldnames=["agent", "config", "task", "seed", "frames", "auc", "final_return"])
+        writer.writeheader()
+        writer.writerows(rows_csv)
+    print("\n".join(lines))
+    return 0
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -162,7 +319,19 @@ def main(argv: list[str]) -> int:
     p_rep.add_argument("--root", required=True)
     p_rep.add_argument("--out", required=True)
     p_rep.add_argument("--threshold", type=float, default=0.8, help="return for the frames-to-return column")
+    p_sweep = sub.add_parser("sweep", help="the tuning sweep of recipes/configs/sweep.yaml")
+    sweep_sub = p_sweep.add_subparsers(dest="sweep_command", required=True)
+    p_srun = sweep_sub.add_parser("run", help="run the sweep's grid (resumable)")
+    p_srun.add_argument("--agents", nargs="+", default=["ppo", "elsllm", "helm", "lstm_ppo", "dtqn"])
+    p_srep = sweep_sub.add_parser("report", help="rank each agent's configurations and write the choice")
+    p_srep.add_argument("--out", required=True)
+    for sp in (p_srun, p_srep):
+        sp.add_argument("--grid", type=pathlib.Path, default=ROOT / "recipes" / "configs" / "sweep.yaml")
+        sp.add_argument("--root", required=True)
+    p_srun.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
+    if args.command == "sweep":
+        return sweep_run(args) if args.sweep_command == "run" else sweep_report(args)
     return run(args) if args.command == "run" else report(args)
 
 

@@ -16,6 +16,7 @@ def env_transforms(cfg) -> list[Transform]:
             lm=cfg.lm,
             beta=cfg.beta,
             window=cfg.window,
+            layer=getattr(cfg, "lm_layer", -1),
             in_keys=["token"],
             out_keys=["belief"],
             jlp_scale=cfg.jlp_scale,

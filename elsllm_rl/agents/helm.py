@@ -21,6 +21,7 @@ def env_transforms(cfg) -> list[Transform]:
             lm=cfg.lm,
             beta=cfg.helm_beta,
             window=cfg.window,
+            layer=getattr(cfg, "lm_layer", -1),
             in_keys=["obs_token"],
             out_keys=["belief"],
             jlp_scale="jl",

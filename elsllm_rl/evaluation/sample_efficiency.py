@@ -1,9 +1,10 @@
-"""Sample efficiency: how many frames a run needs before its return reaches a level."""
+"""Sample efficiency: the frames a run needs before its return reaches a level, and the area
+under its return curve."""
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["frames_to_return"]
+__all__ = ["frames_to_return", "return_auc"]
 
 
 def frames_to_return(metrics: dict[str, np.ndarray], threshold: float, window: int = 20480) -> float | None:
@@ -48,3 +49,43 @@ def frames_to_return(metrics: dict[str, np.ndarray], threshold: float, window: i
     mean = np.divide(weighted[end] - weighted[start], n, out=np.zeros_like(n), where=n > 0)
     hits = np.flatnonzero((frames >= window) & (n > 0) & (mean >= threshold))
     return float(frames[hits[0]]) if hits.size else None
+
+
+def return_auc(metrics: dict[str, np.ndarray], total_frames: int | None = None) -> float:
+    """The normalised area under a run's return curve: its frame-weighted mean return.
+
+    The curve is the mean return of the episodes that ended in each iteration, held
+    from the previous iteration where none ended (0 before the first), as a step function
+    of the frames; its area is divided by the frames covered, so a run that returns 1
+    from the first frame scores 1 and one that never succeeds 0 (on MiniGrid's [0, 1]
+    returns). The tuning sweep ranks configurations by it: it rewards learning early and
+    staying there, where the final return alone cannot tell a fast learner from a slow one.
+
+    Args:
+        metrics: columns of a ``metrics.csv`` (:func:`~elsllm_rl.evaluation.read_metrics`).
+        total_frames: the budget the area is taken over (default: the run's last frame
+            count); a run that stopped short is counted up to where it stopped.
+
+    Examples:
+        >>> import numpy as np
+        >>> m = {"frames": np.array([1000.0, 2000, 3000, 4000]),
+        ...      "episode_return": np.array([0.0, np.nan, 1.0, 1.0]),
+        ...      "episodes": np.array([4.0, 0, 2, 2])}
+        >>> return_auc(m)  # 0 for the first 2000 frames, 1 for the last 2000
+        0.5
+    """
+    frames = np.asarray(metrics["frames"], dtype=float)
+    episodes = np.asarray(metrics["episodes"], dtype=float)
+    returns = np.asarray(metrics["episode_return"], dtype=float)
+    if frames.size == 0:
+        return float("nan")
+    held = np.empty_like(returns)
+    last = 0.0
+    for i, (r, n) in enumerate(zip(returns, episodes, strict=True)):
+        if n > 0 and r == r:
+            last = r
+        held[i] = last
+    widths = np.diff(np.concatenate([[0.0], frames]))
+    end = float(frames[-1] if total_frames is None else min(total_frames, frames[-1]))
+    keep = frames <= end
+    return float((held[keep] * widths[keep]).sum() / max(end, 1.0))

@@ -129,6 +129,10 @@ def _validate(cfg: dict) -> None:
     for key in positive:
         if not isinstance(cfg[key], int) or isinstance(cfg[key], bool) or cfg[key] < 1:
             raise ValueError(f"{key} must be a positive integer, got {cfg[key]!r}")
+    if not isinstance(cfg["lm_layer"], int) or isinstance(cfg["lm_layer"], bool) or (
+        cfg["lm_layer"] != -1 and cfg["lm_layer"] < 1
+    ):
+        raise ValueError(f"lm_layer must be -1 (the last layer) or a layer number >= 1, got {cfg['lm_layer']!r}")
     if cfg["window"] < 2:
         raise ValueError(f"window must be at least 2 tokens, got {cfg['window']}")
     if cfg["num_envs"] % cfg["num_workers"]:

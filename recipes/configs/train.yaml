@@ -41,6 +41,7 @@ lm: minilm               # minilm | tiny | tiny-gpt2 | path to a Hugging Face mo
 beta: 1.0                # ELSLLM's Hopfield inverse temperature (dot-product retrieval)
 helm_beta: 10.0          # HELM's (cosine retrieval)
 window: 128              # LM context bound in tokens
+lm_layer: -1             # the LM hidden state used as belief: -1 the last, k in 1..layers (docs/results/probes)
 jlp_scale: seed          # seed: variance (d_a+d_o)/d_emb | jl: 1/d_emb
 similarity: dot          # dot (the paper) | cosine
 kebse_seed: 0            # seed of the projection P

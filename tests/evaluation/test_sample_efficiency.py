@@ -1,8 +1,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from elsllm_rl.evaluation import frames_to_return
+from elsllm_rl.evaluation import frames_to_return, return_auc
 
 
 def test_frames_to_return_uses_an_episode_weighted_trailing_window():
@@ -19,3 +20,16 @@ def test_frames_to_return_uses_an_episode_weighted_trailing_window():
     assert frames_to_return(m, 0.8, window=10_000) is None  # 2.3 over 12 episodes
     assert frames_to_return(m, 0.5, window=500) == 1000.0
     assert frames_to_return(m, 0.5, window=1500) == 4000.0  # 1000's row alone is not a full window
+
+
+def test_return_auc_rewards_learning_early():
+    frames = np.arange(1, 11) * 1000.0
+    episodes = np.full(10, 3.0)
+    early = {"frames": frames, "episodes": episodes, "episode_return": np.where(frames > 2000, 0.9, 0.0)}
+    late = {"frames": frames, "episodes": episodes, "episode_return": np.where(frames > 8000, 0.9, 0.0)}
+    assert return_auc(early) == pytest.approx(0.9 * 0.8)
+    assert return_auc(late) == pytest.approx(0.9 * 0.2)
+    gaps = {"frames": frames, "episodes": np.where(frames == 5000, 0.0, 3.0),
+            "episode_return": np.where(frames == 5000, np.nan, 0.5)}
+    assert return_auc(gaps) == pytest.approx(0.5)  # an iteration without episodes holds the last return
+    assert return_auc(early, total_frames=5000) == pytest.approx(0.9 * 3 / 5)

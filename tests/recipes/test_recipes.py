@@ -53,3 +53,35 @@ def test_plot_py(tmp_path):
     assert res.returncode == 0 and (tmp_path / "c.png").is_file()
     missing = _py("recipes/plot.py", f"{tmp_path}/nothing", "--out", f"{tmp_path}/d.png")
     assert missing.returncode == 2 and "not a run directory" in missing.stderr
+
+
+def test_sweep_runs_every_configuration_and_picks_the_best_auc(tmp_path):
+    import yaml
+
+    grid = {
+        "tasks": {"DoorKey-5x5": 64}, "seeds": [0], "overrides": TINY,
+        "grids": {"ppo": {"a": {"lr": 1.0e-4}, "b": {"lr": 3.0e-4}}, "helm": {"a": {}, "b": {"helm_beta": 1.0}}},
+    }
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(grid))
+    root, out = tmp_path / "sweep", tmp_path / "out"
+    res = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root),
+              "--jobs", "2")
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert res.stdout.count("finished: ") == 2
+    assert json.loads((root / "ppo" / "b" / "DoorKey-5x5_s0" / "config.json").read_text())["lr"] == 3.0e-4
+    again = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root))
+    assert "[sweep] 0 runs to do" in again.stdout
+    rep = _py("recipes/study.py", "sweep", "report", "--grid", str(path), "--root", str(root), "--out", str(out))
+    assert rep.returncode == 0, rep.stderr[-2000:]
+    rows = (out / "sweep.csv").read_text().splitlines()[1:]
+    aucs = {r.split(",")[1]: float(r.split(",")[5]) for r in rows}
+    chosen = yaml.safe_load((out / "chosen.yaml").read_text())
+    assert chosen["ppo"]["configuration"] == max(aucs, key=aucs.get)
+    assert "helm" not in chosen  # never ran: no choice
+    readme = (out / "README.md").read_text()
+    assert "**chosen**" in readme and "CPU-hours" in readme
+    uneven = dict(grid, grids={"ppo": {"a": {}}, "helm": {"a": {}, "b": {}}})
+    path.write_text(yaml.safe_dump(uneven))
+    bad = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--root", str(root))
+    assert bad.returncode != 0 and "as many configurations" in bad.stderr

@@ -1,0 +1,47 @@
+# The tuning sweep of issue 14 (recipes/study.py sweep run|report): every agent tries five
+# configurations on the same tasks, budgets and seeds, and its best is picked by one rule:
+# the largest mean area under the return curve (the frame-weighted mean return over the
+# whole run) over the tasks and seeds. Each configuration is a set of train.yaml overrides
+# on top of `overrides`; `{}` keeps train.yaml and HELM's per-task settings (tasks.yaml).
+tasks:                     # task: frames per run
+  DoorKey-5x5: 100000
+  Unlock: 200000
+seeds: [0, 1]
+overrides: ["env_options={obs_mode: symbolic}"]
+
+# The common PPO settings (CleanRL / torch-ac MiniGrid defaults) and HELM's are two
+# candidates; the others vary the learning rate, the entropy bonus and the batch shape
+# (more envs, shorter rollouts, the same 2,048 frames a batch).
+common: &common {rollout_len: 128, epochs: 4, minibatches: 8, lr: 2.5e-4, gae_lambda: 0.95, ent_coef: 0.01}
+grids:
+  ppo: &ppo_grid
+    helm: {}
+    common: *common
+    common_lr7e-4: {<<: *common, lr: 7.0e-4}
+    common_ent1e-3: {<<: *common, ent_coef: 0.001}
+    common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
+  lstm_ppo: *ppo_grid
+  # ELSLLM and HELM trade the entropy variation for a belief setting the probes point to
+  # (docs/results/probes: beta 1 and the lower MiniLM layers carry at least as much of the
+  # latent state as the last layer): the same grid size as the others.
+  elsllm:
+    helm: {}
+    common: *common
+    common_lr7e-4: {<<: *common, lr: 7.0e-4}
+    common_layer2: {<<: *common, lm_layer: 2}
+    common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
+  helm:
+    helm: {}
+    common: *common
+    common_lr7e-4: {<<: *common, lr: 7.0e-4}
+    common_layer2: {<<: *common, lm_layer: 2}
+    common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
+  # DTQN: its paper's settings and four variations of the learning rate, the update ratio
+  # and the exploration schedule; the target network is copied every 10k env frames in all.
+  dtqn:
+    paper_ratio1_16: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000}
+    lr1e-4: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_lr: 1.0e-4}
+    ratio1_8: {dtqn_updates_per_step: 0.125, dtqn_prefill: 5000}
+    eps_fraction0.3: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_fraction: 0.3}
+    eps_end0.05: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_end: 0.05}
+frames_scale: {dtqn: 0.5}   # DTQN's updates cost ~0.4 s each on 2 cores: half the frames, stated in the table
