@@ -18,6 +18,11 @@ a 95% bootstrap interval over test episodes and the chance level.
 Writes into --out: probes.csv (every feature x target), table.md (rows: feature sets,
 columns: targets), heatmap.png (probe quality against beta x layer, one panel per target)
 and probe.json (the settings, the command, the data's size and the timings).
+
+    .venv/bin/python recipes/probe.py summary DIR [DIR ...]
+
+prints one table over several result directories: each feature set's mean normalised
+score, (score - chance) / (1 - chance) over the targets that are not (nearly) constant.
 """
 from __future__ import annotations
 
@@ -114,7 +119,51 @@ def write_heatmap(rows: list[dict], path: pathlib.Path, title: str, num_layers: 
     return True
 
 
+#: feature sets of the cross-task summary
+SUMMARY_FEATURES = ("token (memory-free)", "frame stack k=4", "frame stack k=16", "ELSLLM h_t",
+                    "ELSLLM h_t, random LM weights", "HELM h_t", "token + ELSLLM h_t", "ELSLLM h_t, jl scale")
+
+
+def summarize(dirs: list[pathlib.Path]) -> str:
+    """One table over tasks: each feature set's mean normalised probe score.
+
+    A target's normalised score is ``(score - chance) / (1 - chance)``: 0 at chance, 1 for
+    a perfect probe (R²'s chance is about 0, so it is about R² itself). Targets that are
+    constant, or whose chance is at least 0.98 (nearly constant in the data), are left out.
+    """
+    lines = ["| feature set | " + " | ".join(d.name for d in dirs) + " |",
+             "| --- | " + " | ".join("---" for _ in dirs) + " |"]
+    per_dir = []
+    for d in dirs:
+        with (d / "probes.csv").open() as f:
+            rows = [r for r in csv.DictReader(f)]
+        scores: dict[str, list[float]] = {}
+        for r in rows:
+            score, chance = float(r["score"]), float(r["chance"])
+            if math.isnan(score) or math.isnan(chance) or chance >= 0.98:
+                continue
+            scores.setdefault(r["feature"], []).append((score - chance) / (1 - chance))
+        per_dir.append({k: sum(v) / len(v) for k, v in scores.items()})
+    for feature in SUMMARY_FEATURES:
+        lines.append(f"| {feature} | " + " | ".join(
+            f"{m[feature]:.2f}" if feature in m else "—" for m in per_dir) + " |")
+    best = []
+    for m in per_dir:
+        grid = {k: v for k, v in m.items() if k.startswith("h_t beta=") or k == "ELSLLM h_t"}
+        top = max(grid, key=grid.get) if grid else None
+        best.append(f"{top.replace('ELSLLM h_t', 'h_t beta=1 last layer')} ({grid[top]:.2f})" if top else "—")
+    lines.append("| best h_t of the beta x layer grid | " + " | ".join(best) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str]) -> int:
+    if argv and argv[0] == "summary":
+        dirs = [pathlib.Path(d) for d in argv[1:]]
+        if not dirs:
+            print("usage: probe.py summary RESULT_DIR [RESULT_DIR ...]", file=sys.stderr)
+            return 2
+        print(summarize(dirs), end="")
+        return 0
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="DoorKey-6x6")
     parser.add_argument("--env-options", default="{obs_mode: symbolic}", help='make_env options, YAML: "{obs_mode: symbolic}"')

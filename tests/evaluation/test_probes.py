@@ -157,6 +157,10 @@ def test_probe_recipe_writes_its_files_and_fails_in_one_line(tmp_path):
         assert (out / name).is_file(), name
     table = (out / "table.md").read_text()
     assert "| token (memory-free) |" in table and "| ELSLLM h_t |" in table and "| *chance* |" in table
+    summary = subprocess.run([sys.executable, "recipes/probe.py", "summary", str(out)], cwd=ROOT,
+                             capture_output=True, text=True, timeout=300, check=False)
+    assert summary.returncode == 0 and "| token (memory-free) | " in summary.stdout
+    assert "| best h_t of the beta x layer grid | h_t beta=" in summary.stdout
     bad = subprocess.run([sys.executable, "recipes/probe.py", "--env", "Nope-1x1", "--out", str(tmp_path / "x")],
                          cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "probe.py: error:" in bad.stderr
