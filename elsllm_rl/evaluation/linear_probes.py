@@ -112,14 +112,14 @@ def probe_continuous(
         def weights(alpha):
             return xt.T @ (evecs @ (proj / (evals.clamp_min(0) + alpha)[:, None]))
 
-    def predict(w, rows):
-        return (x[rows] - x_mean) @ w + y_mean
+    def predict(w, rows, k):
+        return (x[rows] - x_mean) @ w + y_mean[k]
 
     best = []
     for k in range(y.shape[1]):
         scores = []
         for alpha in RIDGE_ALPHAS:
-            pred = predict(weights(alpha)[:, k : k + 1], val)[:, 0]
+            pred = predict(weights(alpha)[:, k], val, k)
             sse = ((y[val, k] - pred) ** 2).sum()
             sst = ((y[val, k] - y[val, k].mean()) ** 2).sum().clamp_min(1e-12)
             scores.append(float(1 - sse / sst))
@@ -128,7 +128,7 @@ def probe_continuous(
     ep_test = episode[test].numpy()
     for k, alpha in enumerate(best):
         truth = y[test, k]
-        pred = predict(weights(alpha)[:, k : k + 1], test)[:, 0]
+        pred = predict(weights(alpha)[:, k], test, k)
         yk = truth.numpy()
         stats = _episode_stats(ep_test, [np.ones_like(yk), yk, yk**2, ((truth - pred) ** 2).numpy()])
         chance_stats = _episode_stats(ep_test, [np.ones_like(yk), yk, yk**2, ((truth - y_mean[k]) ** 2).numpy()])

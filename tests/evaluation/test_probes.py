@@ -38,8 +38,10 @@ def _history_data(n_envs=16, steps=240, episode_len=24, classes=6, seed=0) -> Pr
         out[:, k:] = c[:, :-k]
         return torch.where(pos[None, :] >= k, out, 0)
 
-    latents = {"sum3": (lag(1) + lag(2) + lag(3)).float(), "lag2": lag(2).float()}
-    targets = (Target("sum3", "continuous"), Target("lag2", "discrete", classes))
+    # two continuous targets of different means: each probe needs its own intercept
+    latents = {"sum3": (lag(1) + lag(2) + lag(3)).float(), "lag1_plus_100": lag(1).float() + 100.0,
+               "lag2": lag(2).float()}
+    targets = (Target("sum3", "continuous"), Target("lag1_plus_100", "continuous"), Target("lag2", "discrete", classes))
     return ProbeData(tokens, is_init, episode, latents, targets, num_actions=0)
 
 
@@ -52,6 +54,8 @@ def test_frame_stack_recovers_a_history_latent_and_the_current_token_does_not():
     specs = [FeatureSpec("token", "token"), FeatureSpec("stack4", "stack", {"k": 4})]
     s = _scores(run_probes(data, specs))
     assert s[("stack4", "sum3")]["score"] > 0.99
+    assert s[("stack4", "lag1_plus_100")]["score"] > 0.99
+    assert abs(s[("token", "lag1_plus_100")]["score"]) < 0.05
     assert s[("stack4", "lag2")]["score"] > 0.99
     assert s[("token", "sum3")]["score"] < 0.05
     assert s[("token", "lag2")]["score"] < 0.4  # about chance (the majority class)
