@@ -185,15 +185,26 @@ def _sweep_runs(grid: dict, agents: list[str], root: pathlib.Path):
                     yield agent, name, task, seed, root / agent / name / f"{task}_s{seed}", overrides
 
 
+def _finished(run_dir: pathlib.Path, frames: int) -> bool:
+    summary = run_dir / "summary.json"
+    return summary.is_file() and json.loads(summary.read_text()).get("frames", 0) >= frames
+
+
+def _committed(results: pathlib.Path, root: pathlib.Path, run_dir: pathlib.Path) -> pathlib.Path:
+    """Where ``sweep report`` copies a run's files (committed, so a later session skips it)."""
+    return results / "runs" / run_dir.relative_to(root)
+
+
 def sweep_run(args) -> int:
     grid = load_grid(args.grid)
     root = pathlib.Path(args.root)
     threads = [f"threads={max(1, (os.cpu_count() or 1) // args.jobs)}"] if args.jobs > 1 else []
     todo = []
+    results = pathlib.Path(args.results)
     for agent, _name, task, seed, run_dir, overrides in _sweep_runs(grid, args.agents, root):
         frames = _sweep_frames(grid, agent, task)
-        summary = run_dir / "summary.json"
-        if summary.is_file() and json.loads(summary.read_text()).get("frames", 0) >= frames:
+        # done here, or done in an earlier session and committed by `sweep report`
+        if _finished(run_dir, frames) or _finished(_committed(results, root, run_dir), frames):
             continue
         where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
         todo.append((run_dir, [sys.executable, str(ROOT / "recipes" / "train.py"), f"agent={agent}", f"env={task}",
@@ -225,7 +236,7 @@ def sweep_report(args) -> int:
     grid = load_grid(args.grid)
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    agents = [a for a in grid["grids"] if (root / a).is_dir()]
+    agents = [a for a in grid["grids"] if (root / a).is_dir() or (out / "runs" / a).is_dir()]
     table: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     finals: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     seconds = defaultdict(float)
@@ -233,10 +244,13 @@ def sweep_report(args) -> int:
     rows_csv = []
     for agent, name, task, seed, run_dir, _ in _sweep_runs(grid, agents, root):
         frames = _sweep_frames(grid, agent, task)
+        dest = _committed(out, root, run_dir)
+        if not _finished(run_dir, frames):
+            if not _finished(dest, frames):  # not run here, nor committed by an earlier session
+                missing.append(str(run_dir))
+                continue
+            run_dir = dest
         summary = run_dir / "summary.json"
-        if not summary.is_file() or json.loads(summary.read_text()).get("frames", 0) < frames:
-            missing.append(str(run_dir))
-            continue
         metrics = read_metrics(run_dir)
         auc = return_auc(metrics, frames)
         final = json.loads(summary.read_text())["final_return"]
@@ -245,11 +259,11 @@ def sweep_report(args) -> int:
         seconds[agent] += float(np.nansum(metrics["time_collect"]) + np.nansum(metrics["time_update"]))
         rows_csv.append({"agent": agent, "config": name, "task": task, "seed": seed, "frames": frames,
                          "auc": f"{auc:.4f}", "final_return": f"{final:.4f}"})
-        dest = out / "runs" / agent / name / run_dir.name
-        dest.mkdir(parents=True, exist_ok=True)
-        for f in ("metrics.csv", "summary.json", "config.json"):
-            if (run_dir / f).is_file():
-                shutil.copy(run_dir / f, dest / f)
+        if run_dir != dest:
+            dest.mkdir(parents=True, exist_ok=True)
+            for f in ("metrics.csv", "summary.json", "config.json"):
+                if (run_dir / f).is_file():
+                    shutil.copy(run_dir / f, dest / f)
     tasks = list(grid["tasks"])
     budget = ", ".join(f"{t} {grid['tasks'][t]:,} frames" for t in tasks)
     lines = [f"# Tuning sweep ({out.name})", "",
@@ -329,6 +343,8 @@ def main(argv: list[str]) -> int:
         sp.add_argument("--grid", type=pathlib.Path, default=ROOT / "recipes" / "configs" / "sweep.yaml")
         sp.add_argument("--root", required=True)
     p_srun.add_argument("--jobs", type=int, default=2)
+    p_srun.add_argument("--results", default=str(ROOT / "docs" / "results" / "sweep"),
+                        help="committed sweep results: runs already there are not run again")
     args = parser.parse_args(argv)
     if args.command == "sweep":
         return sweep_run(args) if args.sweep_command == "run" else sweep_report(args)

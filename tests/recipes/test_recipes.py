@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -66,11 +67,12 @@ def test_sweep_runs_every_configuration_and_picks_the_best_auc(tmp_path):
     path.write_text(yaml.safe_dump(grid))
     root, out = tmp_path / "sweep", tmp_path / "out"
     res = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root),
-              "--jobs", "2")
+              "--jobs", "2", "--results", str(out))
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert res.stdout.count("finished: ") == 2
     assert json.loads((root / "ppo" / "b" / "DoorKey-5x5_s0" / "config.json").read_text())["lr"] == 3.0e-4
-    again = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root))
+    again = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root),
+                "--results", str(out))
     assert "[sweep] 0 runs to do" in again.stdout
     rep = _py("recipes/study.py", "sweep", "report", "--grid", str(path), "--root", str(root), "--out", str(out))
     assert rep.returncode == 0, rep.stderr[-2000:]
@@ -81,6 +83,13 @@ def test_sweep_runs_every_configuration_and_picks_the_best_auc(tmp_path):
     assert "helm" not in chosen  # never ran: no choice
     readme = (out / "README.md").read_text()
     assert "**chosen**" in readme and "CPU-hours" in readme
+    # a later session (a fresh clone: no run directories) finds the committed runs and skips them
+    shutil.rmtree(root)
+    fresh = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root),
+                "--results", str(out))
+    assert "[sweep] 0 runs to do" in fresh.stdout
+    rep2 = _py("recipes/study.py", "sweep", "report", "--grid", str(path), "--root", str(root), "--out", str(out))
+    assert rep2.returncode == 0 and yaml.safe_load((out / "chosen.yaml").read_text()) == chosen
     uneven = dict(grid, grids={"ppo": {"a": {}}, "helm": {"a": {}, "b": {}}})
     path.write_text(yaml.safe_dump(uneven))
     bad = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--root", str(root))
