@@ -1,0 +1,99 @@
+"""Across-task statistics of Agarwal et al. (2021, "Deep RL at the edge of the statistical
+precipice"; the `rliable` library): the interquartile mean with stratified bootstrap
+intervals, and the probability of improvement of one agent over another.
+
+Scores are given per task as arrays over runs (seeds); tasks may have different numbers
+of runs. A stratified bootstrap resamples the runs of each task with replacement,
+separately, so that every resample keeps every task.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+__all__ = ["iqm", "probability_of_improvement", "stratified_bootstrap_ci"]
+
+
+def iqm(scores: np.ndarray) -> float:
+    """The interquartile mean: the mean of the middle 50% of the scores (25% trimmed from
+    each end, as ``scipy.stats.trim_mean(x, 0.25)``).
+
+    Examples:
+        >>> iqm(np.array([0.0, 1.0, 2.0, 3.0, 100.0, 5.0, 6.0, 7.0]))
+        4.0
+    """
+    x = np.sort(np.asarray(scores, dtype=float).ravel())
+    if x.size == 0:
+        return float("nan")
+    cut = int(0.25 * x.size)
+    return float(x[cut : x.size - cut].mean())
+
+
+def _stack_tasks(scores: Mapping[str, np.ndarray]) -> list[np.ndarray]:
+    return [np.asarray(v, dtype=float).ravel() for _, v in sorted(scores.items())]
+
+
+def stratified_bootstrap_ci(
+    scores: Mapping[str, np.ndarray],
+    statistic: Callable[[np.ndarray], float] = iqm,
+    confidence: float = 0.95,
+    resamples: int = 2000,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """``(value, low, high)`` of ``statistic`` over all tasks' runs pooled, with a
+    stratified percentile-bootstrap interval (runs resampled within each task).
+
+    Examples:
+        >>> s = {"A": np.array([0.1, 0.2, 0.3]), "B": np.array([0.8, 0.9, 1.0])}
+        >>> value, low, high = stratified_bootstrap_ci(s)
+        >>> round(value, 2), low <= value <= high
+        (0.55, True)
+    """
+    tasks = _stack_tasks(scores)
+    rng = np.random.default_rng(seed)
+    value = statistic(np.concatenate(tasks))
+    samples = np.empty(resamples)
+    for i in range(resamples):
+        samples[i] = statistic(np.concatenate([t[rng.integers(0, t.size, t.size)] for t in tasks]))
+    alpha = (1 - confidence) / 2
+    low, high = np.quantile(samples, [alpha, 1 - alpha])
+    return float(value), float(low), float(high)
+
+
+def _poi(x: list[np.ndarray], y: list[np.ndarray]) -> float:
+    """Mean over tasks of P(X > Y) + P(X = Y) / 2 for a run of X and a run of Y of a task."""
+    per_task = []
+    for a, b in zip(x, y, strict=True):
+        greater = (a[:, None] > b[None, :]).mean()
+        ties = (a[:, None] == b[None, :]).mean()
+        per_task.append(greater + 0.5 * ties)
+    return float(np.mean(per_task))
+
+
+def probability_of_improvement(
+    x: Mapping[str, np.ndarray], y: Mapping[str, np.ndarray], confidence: float = 0.95, resamples: int = 2000,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """``(P(X > Y), low, high)``: the probability that a run of agent X beats a run of
+    agent Y on a task drawn uniformly (the Mann-Whitney statistic averaged over tasks;
+    ties count half), with a stratified bootstrap interval over both agents' runs.
+
+    Examples:
+        >>> x = {"A": np.array([1.0, 1.0]), "B": np.array([0.5, 0.5])}
+        >>> y = {"A": np.array([0.0, 0.0]), "B": np.array([0.5, 0.5])}
+        >>> probability_of_improvement(x, y)[0]  # always better on A, tied on B
+        0.75
+    """
+    if sorted(x) != sorted(y):
+        raise ValueError(f"both agents need the same tasks, got {sorted(x)} and {sorted(y)}")
+    xs, ys = _stack_tasks(x), _stack_tasks(y)
+    rng = np.random.default_rng(seed)
+    value = _poi(xs, ys)
+    samples = np.empty(resamples)
+    for i in range(resamples):
+        samples[i] = _poi([t[rng.integers(0, t.size, t.size)] for t in xs],
+                          [t[rng.integers(0, t.size, t.size)] for t in ys])
+    alpha = (1 - confidence) / 2
+    low, high = np.quantile(samples, [alpha, 1 - alpha])
+    return value, float(low), float(high)
