@@ -97,6 +97,9 @@ def run(args) -> int:
 def report(args) -> int:
     sys.path.insert(0, str(ROOT))
     from elsllm_rl.evaluation import frames_to_return, plot_runs, read_metrics
+    from elsllm_rl.evaluation.aggregate import iqm, probability_of_improvement, stratified_bootstrap_ci
+    from elsllm_rl.evaluation.figures import plot_task_grid
+    from elsllm_rl.evaluation.statistics import bootstrap_ci
 
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -117,12 +120,13 @@ def report(args) -> int:
         if summary["env"] not in env_config and (run_dir / "config.json").is_file():
             env_config[summary["env"]] = json.loads((run_dir / "config.json").read_text())
     lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
-             "frames of each run; mean ± std over seeds.", ""]
+             "frames of each run; mean ± std over seeds, and for the final return the mean with its 95% bootstrap "
+             "interval over seeds.", ""]
     lines += [(f"Frames to return {args.threshold}: the first frame count at which the mean return over the "
                "trailing 20,480-frame window reaches it, mean over the seeds that got there (how many did)."), ""]
-    lines += [("| env | agent | seeds | frames | final return | final episode length | final success rate | "
-               f"frames to return {args.threshold} |"),
-              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [("| env | agent | seeds | frames | final return | final return, 95% CI | final episode length | "
+               f"final success rate | frames to return {args.threshold} |"),
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
 
     def fmt(values):
         values = [v for v in values if v == v]
@@ -132,6 +136,10 @@ def report(args) -> int:
             return f"{values[0]:.3f}"
         return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
+    def ci(values):
+        mean, low, high = bootstrap_ci([v for v in values if v == v])
+        return f"{mean:.3f} [{low:.3f}, {high:.3f}]" if mean == mean else "n/a"
+
     def reached(runs):
         hits = [r["frames_to_threshold"] for r in runs if r["frames_to_threshold"] is not None]
         mean = f"{statistics.mean(hits) / 1000:.0f}k" if hits else "never"
@@ -140,10 +148,46 @@ def report(args) -> int:
     for (env, agent), runs in sorted(finals.items()):
         lines.append(
             f"| {env} | {agent} | {len(runs)} | {min(r['frames'] for r in runs)} | "
-            f"{fmt([r['final_return'] for r in runs])} | {fmt([r['final_episode_length'] for r in runs])} | "
+            f"{fmt([r['final_return'] for r in runs])} | {ci([r['final_return'] for r in runs])} | "
+            f"{fmt([r['final_episode_length'] for r in runs])} | "
             f"{fmt([r['final_success_rate'] for r in runs])} | {reached(runs)} |"
         )
     lines.append("")
+    # across tasks: IQM of the final return (stratified bootstrap over each task's seeds), and
+    # the probability that an ELSLLM run beats a run of each other agent on a random task
+    agents = sorted({agent for _, agent in finals})
+    envs = sorted({env for env, _ in finals})
+    per_agent = {a: {e: np.array([r["final_return"] for r in finals[(e, a)]]) for e in envs if (e, a) in finals}
+                 for a in agents}
+    if len(envs) > 1:
+        lines += ["Across tasks (final return; IQM: interquartile mean over all runs, 95% stratified bootstrap "
+                  "interval; agents with runs on every task):", "", "| agent | tasks | runs | IQM | 95% CI |",
+                  "| --- | --- | --- | --- | --- |"]
+        for a in agents:
+            if len(per_agent[a]) == len(envs):
+                v, lo, hi = stratified_bootstrap_ci(per_agent[a], statistic=iqm)
+                runs = sum(len(x) for x in per_agent[a].values())
+                lines.append(f"| {a} | {len(envs)} | {runs} | {v:.3f} | [{lo:.3f}, {hi:.3f}] |")
+        lines.append("")
+    if "elsllm" in agents and len(per_agent["elsllm"]) == len(envs):
+        others = [a for a in agents if a != "elsllm" and len(per_agent[a]) == len(envs)]
+        if others:
+            lines += ["Probability of improvement: P(an ELSLLM run's final return > a baseline run's) on a task "
+                      "drawn uniformly, ties half (95% stratified bootstrap interval); 0.5 is level.", "",
+                      "| ELSLLM over | P(improvement) | 95% CI |", "| --- | --- | --- |"]
+            for a in others:
+                p, lo, hi = probability_of_improvement(per_agent["elsllm"], per_agent[a])
+                lines.append(f"| {a} | {p:.2f} | [{lo:.2f}, {hi:.2f}] |")
+            lines.append("")
+    grid_runs = {env: defaultdict(list) for env in envs}
+    for env, dirs in by_env.items():
+        for d in dirs:
+            grid_runs[env][json.loads((d / "summary.json").read_text())["agent"]].append(d)
+    per_iteration = {env: int(c["num_envs"]) * int(c["rollout_len"]) for env, c in env_config.items()}
+    frames = ", ".join(sorted({f"{min(r['frames'] for r in runs) // 1000}k" for runs in finals.values()}))
+    plot_task_grid(grid_runs, out / "figure.png", title=f"{out.name}: {frames} frames per run",
+                   frames_per_iteration=per_iteration)
+    lines += ["![all tasks](figure.png)", ""]
     for env, dirs in sorted(by_env.items()):
         png = out / f"curves_{env.replace('/', '-').replace(':', '-')}.png"
         plot_runs(dirs, png, title=env)

@@ -94,3 +94,31 @@ def test_sweep_runs_every_configuration_and_picks_the_best_auc(tmp_path):
     path.write_text(yaml.safe_dump(uneven))
     bad = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--root", str(root))
     assert bad.returncode != 0 and "as many configurations" in bad.stderr
+
+
+def _fake_run(root: pathlib.Path, agent: str, env: str, seed: int, final: float) -> None:
+    """A run directory as train.py leaves it (metrics rising to ``final``)."""
+    d = root / f"{agent}_{env}_s{seed}"
+    d.mkdir(parents=True)
+    rows = ["iteration,frames,episode_return,episode_length,success_rate,episodes"]
+    rows += [f"{i},{i * 2048},{final * i / 10:.4f},20,{final * i / 10:.4f},4" for i in range(1, 11)]
+    (d / "metrics.csv").write_text("\n".join(rows) + "\n")
+    (d / "summary.json").write_text(json.dumps({
+        "agent": agent, "env": env, "seed": seed, "frames": 20480, "final_return": final,
+        "final_episode_length": 20.0, "final_success_rate": final, "final_window": 20480}))
+    (d / "config.json").write_text(json.dumps({"num_envs": 16, "rollout_len": 128, "env_options": {}}))
+
+
+def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_improvement(tmp_path):
+    root, out = tmp_path / "runs", tmp_path / "out"
+    for env in ("DoorKey-5x5", "Unlock"):
+        for seed in range(3):
+            _fake_run(root, "elsllm", env, seed, 0.9 + 0.01 * seed)
+            _fake_run(root, "ppo", env, seed, 0.5 + 0.01 * seed)
+    res = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out))
+    assert res.returncode == 0, res.stderr[-2000:]
+    table = (out / "README.md").read_text()
+    assert "| Unlock | elsllm | 3 | 20480 | 0.910 ± 0.010 | 0.910 [0.900, 0.920] |" in table
+    assert "| elsllm | 2 | 6 | 0.910 |" in table  # the IQM over both tasks' six runs
+    assert "| ppo | 1.00 | [1.00, 1.00] |" in table  # every ELSLLM run beats every PPO run
+    assert (out / "figure.png").is_file()
