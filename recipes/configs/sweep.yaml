@@ -22,19 +22,19 @@ grids:
     common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
   lstm_ppo: *ppo_grid
   # ELSLLM and HELM trade the entropy variation for a belief setting the probes point to
-  # (docs/results/probes: beta 1 and the lower MiniLM layers carry at least as much of the
-  # latent state as the last layer): the same grid size as the others.
+  # (docs/results/probes: on all four probed tasks the best cell of the beta x layer grid is
+  # beta 1 at MiniLM's first layer): the same grid size as the others.
   elsllm:
     helm: {}
     common: *common
     common_lr7e-4: {<<: *common, lr: 7.0e-4}
-    common_layer2: {<<: *common, lm_layer: 2}
+    common_layer1: {<<: *common, lm_layer: 1}
     common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
   helm:
     helm: {}
     common: *common
     common_lr7e-4: {<<: *common, lr: 7.0e-4}
-    common_layer2: {<<: *common, lm_layer: 2}
+    common_layer1: {<<: *common, lm_layer: 1}
     common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
   # DTQN: its paper's settings and four variations of the learning rate, the update ratio
   # and the exploration schedule; the target network is copied every 10k env frames in all.
