@@ -7,7 +7,10 @@ episodes on fresh envs (seeds --seed, --seed+1, ...; not the training seeds), gr
 default (--sample draws actions from the policy, as in training), and prints the mean
 return, episode length and success rate, each with a 95% bootstrap confidence interval
 over episodes. --gif writes one more episode as a GIF: the whole env beside what the
-agent sees. --json writes the figures to a file.
+agent sees. --json writes the figures to a file. --value-error plays --episodes more
+episodes with sampled actions and reports the mean squared error between the critic's
+V(s_t) and the discounted return that followed, over every visited state, with a 95%
+bootstrap interval over episodes (the seed's Table 2).
 """
 from __future__ import annotations
 
@@ -37,6 +40,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seed", type=int, default=1_000_000, help="seed of the evaluation envs")
     parser.add_argument("--gif", type=pathlib.Path, default=None, help="write one episode as a GIF here")
     parser.add_argument("--json", type=pathlib.Path, default=None, help="write the figures here")
+    parser.add_argument("--value-error", action="store_true",
+                        help="also the critic's value MSE against the discounted returns (sampled episodes)")
     parser.add_argument("--debug", action="store_true", help="tracebacks instead of one-line errors")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
@@ -62,6 +67,16 @@ def main(argv: list[str]) -> int:
         mean, low, high = bootstrap_ci(out[key].tolist())
         figures[label.replace(" ", "_")] = {"mean": mean, "ci95": [low, high]}
         print(f"  {label:>14}: {mean:.3f}  (95% CI {low:.3f} to {high:.3f})")
+    if args.value_error:
+        if agent.value_policy is None:
+            print(f"  value error: {cfg['agent']} has no state-value critic (DTQN learns Q-values); skipped")
+        else:
+            from elsllm_rl.evaluation.value_error import value_errors
+
+            err = value_errors(agent.env, agent.value_policy, args.episodes, cfg["gamma"], seed=args.seed)
+            figures["value_error"] = {k: err[k] for k in ("mse", "low", "high", "states", "episodes")}
+            print(f"  {'value MSE':>14}: {err['mse']:.4f}  (95% CI {err['low']:.4f} to {err['high']:.4f}; "
+                  f"{err['states']} states of {err['episodes']} sampled episodes, gamma {cfg['gamma']})")
     agent.env.close()
     if args.gif is not None:
         single = load_trained_agent(args.run_dir, num_envs=1, seed=args.seed + args.episodes)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 
 import torch
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.envs import EnvBase
 
 from elsllm_rl.agents import get_agent
@@ -28,12 +28,17 @@ class TrainedAgent:
             ``ExplorationType.RANDOM`` and takes the most likely one under
             ``DETERMINISTIC`` (DTQN: epsilon-greedy vs greedy).
         frames: the frames the checkpoint was trained for.
+        value_policy: the policy with the critic: it acts as ``policy`` does and also
+            writes the critic's ``state_value`` of the state it acts in (the whole
+            actor-critic operator, after the trained memory for the ablations); ``None``
+            for DTQN, which learns Q-values, not a state-value critic.
     """
 
     config: dict
     env: EnvBase
     policy: TensorDictModuleBase
     frames: int
+    value_policy: TensorDictModuleBase | None = None
 
 
 def load_trained_agent(
@@ -71,6 +76,7 @@ def load_trained_agent(
         DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"]).load_state_dict(state["loss"])
         agent.exploration.eps.fill_(cfg["dtqn_eps_end"])
         policy = agent.policy
+        value_policy = None
     else:
         net = spec.build(env, args)
         net.operator.load_state_dict(state["policy"])
@@ -78,5 +84,7 @@ def load_trained_agent(
             net.memory.load_state_dict(state["memory"], strict=False)
             net.memory.refresh()
         policy = net.policy
+        value_policy = net.operator if net.memory is None else TensorDictSequential(net.memory, net.operator)
+        value_policy.eval()
     policy.eval()
-    return TrainedAgent(config=cfg, env=env, policy=policy, frames=int(state["frames"]))
+    return TrainedAgent(config=cfg, env=env, policy=policy, frames=int(state["frames"]), value_policy=value_policy)

@@ -72,16 +72,70 @@ def test_evaluate_py_prints_intervals_and_writes_the_gif_and_json(tmp_path):
     run_dir = _trained(tmp_path, "elsllm")
     gif, out = tmp_path / "episode.gif", tmp_path / "eval.json"
     res = subprocess.run(
-        [sys.executable, "recipes/evaluate.py", str(run_dir), "--episodes", "4", "--gif", str(gif), "--json", str(out)],
+        [sys.executable, "recipes/evaluate.py", str(run_dir), "--episodes", "4", "--gif", str(gif), "--json", str(out),
+         "--value-error"],
         cwd=ROOT, capture_output=True, text=True, timeout=300,
     )
     assert res.returncode == 0, res.stderr[-2000:]
     assert "4 greedy episodes" in res.stdout and "95% CI" in res.stdout
     figures = json.loads(out.read_text())
     assert figures["episodes"] == 4 and len(figures["return"]["ci95"]) == 2
+    assert "value MSE" in res.stdout and figures["value_error"]["episodes"] == 4
     with Image.open(gif) as img:
         assert img.n_frames == figures["gif"]["length"] + 1
         assert img.width > img.height  # the env and the agent's view side by side
     bad = subprocess.run([sys.executable, "recipes/evaluate.py", str(tmp_path / "nothing")],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "holds no checkpoint.pt" in bad.stderr
+
+
+def test_value_error_compares_the_critic_with_the_discounted_returns(tmp_path):
+    from elsllm_rl.evaluation.value_error import discounted_returns, value_errors
+
+    assert torch.allclose(discounted_returns(torch.tensor([1.0, 0.0, 2.0]), 0.5), torch.tensor([1.5, 1.0, 2.0]))
+    for agent in ("elsllm", "lstm_ppo"):
+        trained = load_trained_agent(_trained(tmp_path, agent), num_envs=2, seed=3)
+        err = value_errors(trained.env, trained.value_policy, episodes=4, gamma=trained.config["gamma"])
+        assert err["episodes"] == 4 and err["states"] == sum(err["episode_length"])
+        pooled = sum(m * n for m, n in zip(err["episode_mse"], err["episode_length"], strict=True)) / err["states"]
+        assert err["mse"] == pytest.approx(pooled)
+        assert err["low"] <= err["mse"] <= err["high"]
+    assert load_trained_agent(_trained(tmp_path, "dtqn"), num_envs=2).value_policy is None
+
+
+def test_value_error_of_a_constant_critic_matches_a_hand_computed_rollout(tmp_path):
+    """With V = 0.5 everywhere, the error is the mean of (0.5 - G_t)^2 over the states of
+    each env's first episode, computed here from a plain rollout with the same seeds."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+
+    from elsllm_rl.evaluation.value_error import discounted_returns, value_errors
+
+    run_dir = _trained(tmp_path, "ppo")
+
+    class Half(torch.nn.Module):
+        def forward(self, obs):
+            return torch.full((*obs.shape[:-3], 1), 0.5)
+
+    def agent():
+        trained = load_trained_agent(run_dir, num_envs=2, seed=11)
+        critic = TensorDictModule(Half(), in_keys=["observation"], out_keys=["state_value"])
+        return trained, TensorDictSequential(trained.policy, critic)
+
+    trained, acts_and_values = agent()
+    torch.manual_seed(0)
+    err = value_errors(trained.env, acts_and_values, episodes=2, gamma=0.9)
+    trained, acts_and_values = agent()
+    torch.manual_seed(0)
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        td = trained.env.rollout(600, acts_and_values, break_when_any_done=False)
+    sq, n = 0.0, 0
+    for i in range(2):
+        done = td["next", "done"][i, :, 0]
+        end = int(done.nonzero()[0]) + 1  # each env's first episode
+        g = discounted_returns(td["next", "reward"][i, :end, 0], 0.9)
+        sq += float(((0.5 - g) ** 2).sum())
+        n += end
+    assert err["states"] == n
+    assert err["mse"] == pytest.approx(sq / n)
