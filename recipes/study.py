@@ -351,6 +351,14 @@ def sweep_report(args) -> int:
               f".venv/bin/python recipes/study.py sweep report --root {args.root} --out {args.out}", "```"]
     (out / "README.md").write_text("\n".join(lines) + "\n")
     (out / "chosen.yaml").write_text(yaml.safe_dump(chosen, sort_keys=False))
+    if args.apply:
+        tuned_path = pathlib.Path(args.apply)
+        tuned = (yaml.safe_load(tuned_path.read_text()) or {}) if tuned_path.is_file() else {}
+        tuned.update(chosen)
+        header = ("# The tuning sweep's choice per agent (written by recipes/study.py sweep report --apply;\n"
+                  "# train.py applies an agent's entry with settings=tuned). Sweep: docs/results/sweep.\n")
+        tuned_path.write_text(header + yaml.safe_dump(tuned, sort_keys=False))
+        print(f"applied the choices of {', '.join(chosen) or 'no agent'} to {tuned_path}")
     with (out / "sweep.csv").open("w", newline="") as f:
         import csv
 
@@ -383,6 +391,8 @@ def main(argv: list[str]) -> int:
     p_srun.add_argument("--agents", nargs="+", default=["ppo", "elsllm", "helm", "lstm_ppo", "dtqn"])
     p_srep = sweep_sub.add_parser("report", help="rank each agent's configurations and write the choice")
     p_srep.add_argument("--out", required=True)
+    p_srep.add_argument("--apply", default=None, metavar="TUNED_YAML",
+                        help="also write the choices into this file (recipes/configs/tuned.yaml: settings=tuned)")
     for sp in (p_srun, p_srep):
         sp.add_argument("--grid", type=pathlib.Path, default=ROOT / "recipes" / "configs" / "sweep.yaml")
         sp.add_argument("--root", required=True)

@@ -27,6 +27,7 @@ _CHOICES = {
     "dtqn_gating": ("residual", "gru"),
     "belief_step_kernel": ("decode", "reference"),
     "lm_dtype": ("float32", "bfloat16", "int8"),
+    "settings": ("helm", "tuned"),
 }
 #: the extra loggers ``loggers=`` accepts (torchrl.record.loggers)
 LOGGERS = ("tensorboard", "wandb", "csv")
@@ -73,8 +74,9 @@ def load_config(
 ) -> dict:
     """Builds a run's configuration.
 
-    ``train.yaml`` < ``tasks.yaml`` entry of the env < ``overrides`` (``key=value``
-    strings, values parsed as YAML). An unknown key, a malformed override or a bad
+    ``train.yaml`` < ``tasks.yaml`` entry of the env < (with ``settings=tuned``) the
+    agent's entry of ``tuned.yaml``, the tuning sweep's choice < ``overrides``
+    (``key=value`` strings, values parsed as YAML). An unknown key, a malformed override or a bad
     value raises ``ValueError`` naming it and what is accepted.
 
     Examples:
@@ -104,6 +106,20 @@ def load_config(
         if key not in cfg:
             raise ValueError(f"tasks.yaml sets unknown key {key!r} for {short}")
         cfg[key] = value
+    settings = parsed.get("settings", cfg.get("settings", "helm"))
+    if settings == "tuned":  # the tuning sweep's choice for the agent, over the per-task defaults
+        agent = parsed.get("agent", cfg["agent"])
+        tuned = (yaml.safe_load((config_dir / "tuned.yaml").read_text()) or {}) if (
+            config_dir / "tuned.yaml").is_file() else {}
+        if agent not in tuned:
+            raise ValueError(
+                f"settings=tuned: recipes/configs/tuned.yaml has no settings for agent {agent!r} yet "
+                f"(tuned: {', '.join(tuned) or 'none'}); run recipes/study.py sweep, or use settings=helm"
+            )
+        for key, value in (tuned[agent].get("settings") or {}).items():
+            if key not in cfg:
+                raise ValueError(f"tuned.yaml sets unknown key {key!r} for {agent}")
+            cfg[key] = value
     cfg.update(parsed)
     _validate(cfg)
     return cfg

@@ -4,6 +4,7 @@
 # and the command line.
 
 # --- what to train
+settings: helm           # helm: HELM's per-task settings (tasks.yaml) | tuned: also the tuning sweep's choice for the agent (tuned.yaml)
 agent: elsllm            # elsllm | ppo | lstm_ppo | helm | dtqn | elsllm_train_input | elsllm_train_llm
 env: DoorKey-5x5         # any id make_env accepts (RandomMaze, DoorKey-5x5, ..., procgen:maze)
 env_options: {}          # passed to make_env, e.g. {obs_mode: symbolic}

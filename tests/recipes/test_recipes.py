@@ -74,13 +74,16 @@ def test_sweep_runs_every_configuration_and_picks_the_best_auc(tmp_path):
     again = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root),
                 "--results", str(out))
     assert "[sweep] 0 runs to do" in again.stdout
-    rep = _py("recipes/study.py", "sweep", "report", "--grid", str(path), "--root", str(root), "--out", str(out))
+    tuned = tmp_path / "tuned.yaml"
+    rep = _py("recipes/study.py", "sweep", "report", "--grid", str(path), "--root", str(root), "--out", str(out),
+              "--apply", str(tuned))
     assert rep.returncode == 0, rep.stderr[-2000:]
     rows = (out / "sweep.csv").read_text().splitlines()[1:]
     aucs = {r.split(",")[1]: float(r.split(",")[5]) for r in rows}
     chosen = yaml.safe_load((out / "chosen.yaml").read_text())
     assert chosen["ppo"]["configuration"] == max(aucs, key=aucs.get)
     assert "helm" not in chosen  # never ran: no choice
+    assert yaml.safe_load(tuned.read_text()) == chosen
     readme = (out / "README.md").read_text()
     assert "**chosen**" in readme and "CPU-hours" in readme
     # a later session (a fresh clone: no run directories) finds the committed runs and skips them

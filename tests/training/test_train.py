@@ -202,3 +202,26 @@ def test_shared_trunk_loss_gives_the_two_operator_gradients(agent):
     assert any(g.abs().sum() > 0 for g in once[:2])  # the trunk gets gradients
     for a, b in zip(reference, once, strict=True):
         torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-4)
+
+
+def test_settings_tuned_applies_the_sweeps_choice_for_the_agent(tmp_path):
+    import shutil
+
+    import yaml
+
+    from elsllm_rl.training.config import DEFAULT_CONFIG_DIR
+
+    configs = tmp_path / "configs"
+    shutil.copytree(DEFAULT_CONFIG_DIR, configs)
+    (configs / "tuned.yaml").unlink(missing_ok=True)
+    with pytest.raises(ValueError, match="tuned.yaml has no settings for agent 'ppo' yet"):
+        load_config(["agent=ppo", "settings=tuned"], config_dir=configs)
+    (configs / "tuned.yaml").write_text(yaml.safe_dump(
+        {"ppo": {"configuration": "common", "settings": {"lr": 2.5e-4, "rollout_len": 128}}}))
+    helm = load_config(["agent=ppo", "env=Unlock"], config_dir=configs)
+    tuned = load_config(["agent=ppo", "env=Unlock", "settings=tuned"], config_dir=configs)
+    assert (helm["lr"], helm["rollout_len"]) == (3.0e-4, 64)  # HELM's Unlock settings (tasks.yaml)
+    assert (tuned["lr"], tuned["rollout_len"]) == (2.5e-4, 128)  # the sweep's choice over them
+    assert load_config(["agent=ppo", "settings=tuned", "lr=1e-3"], config_dir=configs)["lr"] == 1e-3
+    with pytest.raises(ValueError, match="settings must be one of helm, tuned"):
+        load_config(["settings=best"], config_dir=configs)
