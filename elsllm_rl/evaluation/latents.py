@@ -158,7 +158,7 @@ class RandomMazeLatents(LatentReader):
         row, col = (int(v) for v in maze.agent)
         d_row, d_col = (int(g) - int(a) for g, a in zip(maze.goal, maze.agent, strict=True))
         angle = math.atan2(-d_row, d_col)  # rows grow downwards: up is +y
-        sector = int(round(angle / (math.pi / 4))) % 8
+        sector = round(angle / (math.pi / 4)) % 8
         return {
             "pos_row": float(row), "pos_col": float(col), "goal_dx": float(d_col), "goal_dy": float(d_row),
             "goal_direction": float(sector),
@@ -170,6 +170,15 @@ def latent_reader(env) -> LatentReader:
 
     Raises:
         ValueError: an env whose latent state this module does not read (Procgen).
+
+    Examples:
+        >>> from elsllm_rl.envs.random_maze import RandomMazeEnv
+        >>> env = RandomMazeEnv()
+        >>> _ = env.reset(seed=0)
+        >>> reader = latent_reader(env)
+        >>> reader.start(env)
+        >>> sorted(reader.read(env))
+        ['goal_direction', 'goal_dx', 'goal_dy', 'pos_col', 'pos_row']
     """
     from elsllm_rl.envs.random_maze import RandomMazeEnv
 

@@ -74,6 +74,13 @@ def collect_probe_data(
 
     Raises:
         ValueError: an env without a latent reader, or a run trained on another env.
+
+    Examples:
+        >>> data = collect_probe_data("DoorKey-5x5", num_envs=2, steps=10, env_options={"obs_mode": "symbolic"})
+        >>> data.tokens.shape, data.latents["direction"].shape
+        (torch.Size([2, 10, 154]), torch.Size([2, 10]))
+        >>> [t.name for t in data.targets][:3]
+        ['pos_x', 'pos_y', 'direction']
     """
     from elsllm_rl.envs import make_env
 

@@ -57,7 +57,14 @@ def default_feature_specs(lm: str = "minilm", grid: bool = True, num_layers: int
     """The feature sets of issue 13: memory-free token, frame stacks of 4 and 16, ELSLLM's
     belief (beta 1, the seed's projection scale, last layer), the same with random LM
     weights, HELM's belief, the token beside ELSLLM's belief, the ``jl`` scale and, with
-    ``grid``, every beta of :data:`BELIEF_GRID` at every layer (the heatmap)."""
+    ``grid``, every beta of :data:`BELIEF_GRID` at every layer (the heatmap).
+
+    Examples:
+        >>> [s.name for s in default_feature_specs(grid=False)][:3]
+        ['token (memory-free)', 'frame stack k=4', 'frame stack k=16']
+        >>> len(default_feature_specs())  # 8 + 4 betas x 6 layers, less ELSLLM h_t itself
+        31
+    """
     elsllm = {**_ELSLLM, "lm": lm}
     specs = [
         FeatureSpec("token (memory-free)", "token"),
@@ -81,7 +88,7 @@ def default_feature_specs(lm: str = "minilm", grid: bool = True, num_layers: int
 
 def _stack(tokens: torch.Tensor, episode: torch.Tensor, k: int) -> torch.Tensor:
     """``(N, T, k * d)``: tokens ``t-k+1..t`` of the same episode, oldest first, zeros before it."""
-    n, t, d = tokens.shape
+    n, t, _ = tokens.shape
     parts = []
     for lag in range(k - 1, -1, -1):
         shifted = torch.zeros_like(tokens)
@@ -125,6 +132,15 @@ def compute_features(data: ProbeData, spec: FeatureSpec, seed: int = 0, cache: d
 
     ``cache`` (a dict the caller keeps) remembers beliefs by their options, so a belief
     used by two feature sets (``ELSLLM h_t`` and ``token + ELSLLM h_t``) runs once.
+
+    Examples:
+        >>> from elsllm_rl.evaluation.probe_data import collect_probe_data
+        >>> data = collect_probe_data("DoorKey-5x5", num_envs=2, steps=5, env_options={"obs_mode": "symbolic"})
+        >>> compute_features(data, FeatureSpec("stack", "stack", {"k": 4})).shape
+        torch.Size([2, 5, 616])
+        >>> spec = FeatureSpec("h", "belief", {"lm": "tiny", "beta": 1.0, "window": 8})
+        >>> compute_features(data, spec).shape
+        torch.Size([2, 5, 32])
     """
     def belief() -> torch.Tensor:
         key = tuple(sorted(spec.options.items()))

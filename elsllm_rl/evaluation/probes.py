@@ -7,7 +7,11 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from elsllm_rl.evaluation.linear_probes import episode_split, probe_continuous, probe_discrete
+from elsllm_rl.evaluation.linear_probes import (
+    episode_split,
+    probe_continuous,
+    probe_discrete,
+)
 from elsllm_rl.evaluation.probe_data import ProbeData
 from elsllm_rl.evaluation.probe_features import FeatureSpec, compute_features
 

@@ -4,7 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elsllm_rl.evaluation.aggregate import iqm, probability_of_improvement, stratified_bootstrap_ci
+from elsllm_rl.evaluation.aggregate import (
+    iqm,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+)
 
 
 def test_iqm_trims_a_quarter_from_each_end():

@@ -12,7 +12,11 @@ from elsllm_rl import BeliefTransform, make_env
 from elsllm_rl.evaluation.latents import SINCE_CAP, Target
 from elsllm_rl.evaluation.linear_probes import episode_split
 from elsllm_rl.evaluation.probe_data import ProbeData, collect_probe_data
-from elsllm_rl.evaluation.probe_features import FeatureSpec, belief_features, compute_features
+from elsllm_rl.evaluation.probe_features import (
+    FeatureSpec,
+    belief_features,
+    compute_features,
+)
 from elsllm_rl.evaluation.probes import run_probes
 from elsllm_rl.training import load_config, train
 
