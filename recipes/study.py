@@ -346,6 +346,7 @@ def sweep_report(args) -> int:
               + f"; total {sum(hours.values()):.1f} CPU-hours."]
     if missing:
         lines += ["", f"Not finished yet ({len(missing)} runs): agents without a complete grid have no choice."]
+    lines += ["", "![AUC per configuration](sweep.png)"]
     lines += ["", "Commands:", "", "```", ".venv/bin/python recipes/study.py sweep run --agents "
               + " ".join(agents) + f" --root {args.root} --jobs 2",
               f".venv/bin/python recipes/study.py sweep report --root {args.root} --out {args.out}", "```"]
@@ -365,6 +366,10 @@ def sweep_report(args) -> int:
         writer = csv.DictWriter(f, fieldnames=["agent", "config", "task", "seed", "frames", "auc", "final_return"])
         writer.writeheader()
         writer.writerows(rows_csv)
+    if rows_csv:
+        from elsllm_rl.evaluation.figures import plot_sweep
+
+        plot_sweep(rows_csv, out / "sweep.png", title=f"Tuning sweep: {budget}, seeds {grid['seeds']}")
     print("\n".join(lines))
     return 0
 

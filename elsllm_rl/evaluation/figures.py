@@ -10,7 +10,7 @@ import numpy as np
 from elsllm_rl.evaluation.plots import _frames_formatter, read_metrics
 from elsllm_rl.evaluation.statistics import bootstrap_ci
 
-__all__ = ["TASK_ABBREVIATIONS", "plot_task_grid", "return_curve"]
+__all__ = ["TASK_ABBREVIATIONS", "plot_sweep", "plot_task_grid", "return_curve"]
 
 #: the seed's task abbreviations (Figure 6)
 TASK_ABBREVIATIONS = {
@@ -111,6 +111,52 @@ def plot_task_grid(
     if title:
         fig.suptitle(title, fontsize=9, y=0.95)
     fig.tight_layout(rect=(0, 0, 1, 0.92))
+    out = pathlib.Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_sweep(rows: Sequence[Mapping], out: str | pathlib.Path, title: str | None = None) -> pathlib.Path:
+    """The tuning sweep at a glance: one panel per task, for each agent a bar per
+    configuration (mean AUC over seeds) with each seed's AUC as a dot.
+
+    Args:
+        rows: ``{"agent", "config", "task", "seed", "auc"}`` per finished run (``sweep.csv``).
+        out: the PNG path.
+        title: figure title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    agents = list(dict.fromkeys(r["agent"] for r in rows))
+    configs = {a: list(dict.fromkeys(r["config"] for r in rows if r["agent"] == a)) for a in agents}
+    bars = sum(len(c) for c in configs.values())
+    fig, axes = plt.subplots(1, len(tasks), figsize=(max(7.0, 1.5 + 0.45 * bars * len(tasks)), 4.4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        x, labels, pos = [], [], 0.0
+        for ai, agent in enumerate(agents):
+            for config in configs[agent]:
+                aucs = [float(r["auc"]) for r in rows if r["task"] == task and r["agent"] == agent
+                        and r["config"] == config]
+                if aucs:
+                    ax.bar(pos, np.mean(aucs), color=f"C{ai}", width=0.8)
+                    ax.plot([pos] * len(aucs), aucs, "k.", ms=4)
+                x.append(pos)
+                labels.append(f"{agent}: {config}")
+                pos += 1
+            pos += 0.6
+        ax.set_xticks(x, labels, rotation=70, ha="right", fontsize=6)
+        ax.set_title(TASK_ABBREVIATIONS.get(task, task), fontsize=9)
+        ax.set_ylabel("AUC (mean return over the run)", fontsize=7)
+        ax.tick_params(axis="y", labelsize=7)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
     out = pathlib.Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

@@ -86,6 +86,7 @@ def test_sweep_runs_every_configuration_and_picks_the_best_auc(tmp_path):
     assert yaml.safe_load(tuned.read_text()) == chosen
     readme = (out / "README.md").read_text()
     assert "**chosen**" in readme and "CPU-hours" in readme
+    assert (out / "sweep.png").is_file()
     # a later session (a fresh clone: no run directories) finds the committed runs and skips them
     shutil.rmtree(root)
     fresh = _py("recipes/study.py", "sweep", "run", "--grid", str(path), "--agents", "ppo", "--root", str(root),
