@@ -36,7 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SINCE_CAP", "LatentReader", "MiniGridLatents", "RandomMazeLatents", "Target", "latent_reader"]
+__all__ = ["SINCE_CAP", "EnvLatents", "LatentReader", "MiniGridLatents", "RandomMazeLatents", "Target",
+           "latent_reader"]
 
 #: the cap of the ``*_since_seen`` targets (and their value before the first sighting)
 SINCE_CAP = 64
@@ -165,8 +166,25 @@ class RandomMazeLatents(LatentReader):
         }
 
 
+class EnvLatents(LatentReader):
+    """The latents an env states itself: any gymnasium env whose unwrapped env has a
+    ``latent_targets`` attribute (a tuple of :class:`Target`) and a ``latents()`` method
+    returning ``{name: value}`` for the current step. This is how a user's own env
+    exposes its hidden state to ``recipes/probe.py``."""
+
+    def __init__(self, env):
+        self.targets = tuple(env.unwrapped.latent_targets)
+
+    def start(self, env) -> None:
+        pass
+
+    def read(self, env) -> dict[str, float]:
+        return {k: float(v) for k, v in env.unwrapped.latents().items()}
+
+
 def latent_reader(env) -> LatentReader:
-    """The reader for a gymnasium env of the suite (MiniGrid or RandomMaze).
+    """The reader for a gymnasium env: one that states its latents (:class:`EnvLatents`),
+    MiniGrid or RandomMaze.
 
     Raises:
         ValueError: an env whose latent state this module does not read (Procgen).
@@ -183,6 +201,8 @@ def latent_reader(env) -> LatentReader:
     from elsllm_rl.envs.random_maze import RandomMazeEnv
 
     base = env.unwrapped
+    if hasattr(base, "latent_targets") and hasattr(base, "latents"):
+        return EnvLatents(env)
     if isinstance(base, RandomMazeEnv):
         return RandomMazeLatents()
     if hasattr(base, "agent_pos") and hasattr(base, "grid"):

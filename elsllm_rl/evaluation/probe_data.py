@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from elsllm_rl.evaluation.latents import LatentReader, Target, latent_reader
@@ -51,7 +52,7 @@ class ProbeData:
 
 
 def collect_probe_data(
-    env_id: str,
+    env_id: str | EnvBase,
     *,
     num_envs: int = 64,
     steps: int = 320,
@@ -63,7 +64,12 @@ def collect_probe_data(
     every step, the token and the latent state (:mod:`~elsllm_rl.evaluation.latents`).
 
     Args:
-        env_id: a MiniGrid task or RandomMaze (any id ``make_env`` accepts but Procgen).
+        env_id: a MiniGrid task or RandomMaze (any id ``make_env`` accepts but Procgen),
+            or a built TorchRL env: a batch of ``num_envs`` in-process gymnasium envs
+            (:class:`~elsllm_rl.envs.gymnasium_batch.GymnasiumBatchEnv`) with the
+            ``token`` transform, whose envs state their latents
+            (:class:`~elsllm_rl.evaluation.latents.EnvLatents`) or are MiniGrid or
+            RandomMaze envs. It is closed at the end.
         num_envs: envs stepped together (episodes run to their end or to the last step).
         steps: steps per env.
         seed: seed of the envs and of the random policy.
@@ -85,7 +91,12 @@ def collect_probe_data(
     from elsllm_rl.envs import make_env
 
     torch.manual_seed(seed)
-    if policy is None:
+    if isinstance(env_id, EnvBase):
+        if policy is not None:
+            raise ValueError("a built env runs with the random policy; pass an env id to use a trained run")
+        env, actor = env_id, None
+        env.set_seed(seed)
+    elif policy is None:
         env = make_env(env_id, num_envs=num_envs, seed=seed, **(env_options or {}))
         actor = None
     else:

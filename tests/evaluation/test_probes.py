@@ -69,6 +69,60 @@ def test_frame_stack_recovers_a_history_latent_and_the_current_token_does_not():
         assert row["test_episodes"] > 20
 
 
+class _HistoryEnv:
+    """A toy gymnasium env whose latent state is a function of past observations: each step
+    shows a random symbol (one-hot, 1x1xK) and the latent ``lag2`` is the symbol shown two
+    steps before (0 before that), ``sum3`` the sum of the last three shown before now."""
+
+    def __new__(cls):
+        import gymnasium as gym
+        import numpy as np
+
+        from elsllm_rl.evaluation.latents import Target
+
+        class HistoryEnv(gym.Env):
+            latent_targets = (Target("sum3", "continuous"), Target("lag2", "discrete", 5))
+            observation_space = gym.spaces.Box(0, 1, (1, 1, 5), dtype=np.uint8)
+            action_space = gym.spaces.Discrete(2)
+
+            def _obs(self):
+                self.shown.append(int(self.np_random.integers(1, 5)))
+                return np.eye(5, dtype=np.uint8)[self.shown[-1]].reshape(1, 1, 5)
+
+            def reset(self, *, seed=None, options=None):
+                super().reset(seed=seed)
+                self.shown, self.t = [], 0
+                return self._obs(), {}
+
+            def step(self, action):
+                self.t += 1
+                return self._obs(), 0.0, False, self.t >= 20, {}
+
+            def latents(self):
+                past = self.shown[:-1]
+                return {"sum3": sum(past[-3:]), "lag2": self.shown[-3] if len(self.shown) >= 3 else 0}
+
+        return HistoryEnv()
+
+
+def test_a_toy_env_that_states_its_latents_is_probed_end_to_end():
+    """Through collect_probe_data and run_probes: a frame stack that covers the history
+    recovers the latents, the current token does not."""
+    from torchrl.envs import TransformedEnv
+
+    from elsllm_rl.envs.gymnasium_batch import GymnasiumBatchEnv
+    from elsllm_rl.transforms import ActionObservationToken
+
+    env = TransformedEnv(GymnasiumBatchEnv([_HistoryEnv] * 8), ActionObservationToken())
+    data = collect_probe_data(env, num_envs=8, steps=400, seed=0)
+    assert [t.name for t in data.targets] == ["sum3", "lag2"]
+    assert data.num_episodes >= 8 * 400 // 21
+    s = _scores(run_probes(data, [FeatureSpec("token", "token"), FeatureSpec("stack4", "stack", {"k": 4})]))
+    assert s[("stack4", "sum3")]["score"] > 0.99 and s[("stack4", "lag2")]["score"] > 0.99
+    # the token knows only that an episode starts (no previous action): far below the stack
+    assert s[("token", "sum3")]["score"] < 0.5 and s[("token", "lag2")]["score"] < 0.45
+
+
 def test_probe_fitting_is_deterministic_for_a_seed():
     data = _history_data(n_envs=8, steps=120)
     specs = [FeatureSpec("stack2", "stack", {"k": 2})]
