@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from elsllm_rl.evaluation.plots import _frames_formatter, read_metrics
+from elsllm_rl.evaluation.plots import _frames_formatter, read_metrics, smoothed_curve
 from elsllm_rl.evaluation.statistics import bootstrap_ci
 
 __all__ = ["TASK_ABBREVIATIONS", "plot_sweep", "plot_task_grid", "return_curve"]
@@ -20,17 +20,10 @@ TASK_ABBREVIATIONS = {
 
 
 def return_curve(run_dir: str | pathlib.Path, grid: np.ndarray, smooth: int = 5) -> np.ndarray:
-    """A run's episode return on a frame ``grid``: per-iteration means, gaps filled,
-    a moving average over ``smooth`` iterations, interpolated to the grid."""
-    m = read_metrics(run_dir)
-    y = m["episode_return"].copy()
-    ok = ~np.isnan(y)
-    if not ok.any():
-        return np.full(grid.shape, np.nan)
-    y = np.interp(np.arange(len(y)), np.flatnonzero(ok), y[ok])
-    if smooth > 1 and len(y) >= smooth:
-        y = np.convolve(np.pad(y, (smooth - 1, 0), mode="edge"), np.ones(smooth) / smooth, mode="valid")
-    return np.interp(grid, m["frames"], y)
+    """A run's episode return on a frame ``grid`` (:func:`~elsllm_rl.evaluation.plots.smoothed_curve`;
+    NaN where the run never finished an episode)."""
+    curve = smoothed_curve(read_metrics(run_dir), "episode_return", grid, smooth)
+    return np.full(grid.shape, np.nan) if curve is None else curve
 
 
 def _final(run_dir: pathlib.Path) -> float:

@@ -47,6 +47,20 @@ def _frames_formatter():
     return FuncFormatter(label)
 
 
+def smoothed_curve(metrics: dict[str, np.ndarray], key: str, grid: np.ndarray, smooth: int = 5) -> np.ndarray | None:
+    """A metrics column on a frame ``grid``: iterations without a value filled from their
+    neighbours, a trailing moving average over ``smooth`` iterations, interpolated to the
+    grid; ``None`` when the column has no value at all."""
+    y = metrics[key].copy()
+    ok = ~np.isnan(y)
+    if not ok.any():
+        return None
+    y = np.interp(np.arange(len(y)), np.flatnonzero(ok), y[ok])
+    if smooth > 1 and len(y) >= smooth:
+        y = np.convolve(np.pad(y, (smooth - 1, 0), mode="edge"), np.ones(smooth) / smooth, mode="valid")
+    return np.interp(grid, metrics["frames"], y)
+
+
 def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, smooth: int = 5, title: str | None = None):
     """Draws one curve per group of runs (runs of one agent and env: mean and min-max band
     over seeds, on a common frame grid) in three panels, and saves a PNG.
@@ -71,16 +85,7 @@ def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, s
         top = min(r["frames"].max() for r in runs)
         grid = np.linspace(0, top, 200)
         for ax, (key, name) in zip(axes, _PANELS):
-            curves = []
-            for r in runs:
-                y = r[key].copy()
-                ok = ~np.isnan(y)
-                if ok.sum() == 0:
-                    continue
-                y = np.interp(np.arange(len(y)), np.flatnonzero(ok), y[ok])
-                if smooth > 1 and len(y) >= smooth:
-                    y = np.convolve(np.pad(y, (smooth - 1, 0), mode="edge"), np.ones(smooth) / smooth, mode="valid")
-                curves.append(np.interp(grid, r["frames"], y))
+            curves = [c for c in (smoothed_curve(r, key, grid, smooth) for r in runs) if c is not None]
             if not curves:
                 continue
             c = np.stack(curves)
