@@ -75,10 +75,11 @@ def train_ppo(cfg: dict) -> dict:
         )
     optimizer = torch.optim.AdamW(net.trainable_parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     loss_module, trunk = make_ppo_loss(cfg, net)
+    loss_module.to(device)  # its coefficient buffers beside the parameters
     advantage = GAE(
         gamma=cfg["gamma"], lmbda=cfg["gae_lambda"], value_network=net.critic, average_gae=False,
         deactivate_vmap=net.recurrent,
-    )
+    ).to(device)
     episodes = EpisodeLog()
     if state is not None:
         net.operator.load_state_dict(state["policy"])
