@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from elsllm_rl.evaluation.plots import _frames_formatter, read_metrics, smoothed_curve
+from elsllm_rl.evaluation.plots import _frames_formatter, read_metrics, save_figure, smoothed_curve
 from elsllm_rl.evaluation.statistics import bootstrap_ci
 
 __all__ = ["TASK_ABBREVIATIONS", "plot_sweep", "plot_task_grid", "return_curve"]
@@ -104,11 +104,7 @@ def plot_task_grid(
     if title:
         fig.suptitle(title, fontsize=9, y=0.95)
     fig.tight_layout(rect=(0, 0, 1, 0.92))
-    out = pathlib.Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_sweep(rows: Sequence[Mapping], out: str | pathlib.Path, title: str | None = None) -> pathlib.Path:
@@ -150,8 +146,4 @@ def plot_sweep(rows: Sequence[Mapping], out: str | pathlib.Path, title: str | No
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    out = pathlib.Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

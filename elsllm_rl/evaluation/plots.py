@@ -61,6 +61,17 @@ def smoothed_curve(metrics: dict[str, np.ndarray], key: str, grid: np.ndarray, s
     return np.interp(grid, metrics["frames"], y)
 
 
+def save_figure(fig, out: str | pathlib.Path) -> pathlib.Path:
+    """Writes ``fig`` to the PNG ``out`` (its folder made as needed) and closes it."""
+    import matplotlib.pyplot as plt
+
+    out = pathlib.Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, smooth: int = 5, title: str | None = None):
     """Draws one curve per group of runs (runs of one agent and env: mean and min-max band
     over seeds, on a common frame grid) in three panels, and saves a PNG.
@@ -100,8 +111,4 @@ def plot_runs(run_dirs: Sequence[str | pathlib.Path], out: str | pathlib.Path, s
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    out = pathlib.Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
