@@ -67,6 +67,18 @@ def _commands(args) -> list[tuple[pathlib.Path, list[str]]]:
     return todo
 
 
+def _train_one(item: tuple[pathlib.Path, list[str]], tag: str, to_log: bool) -> int:
+    """Runs one train.py command (its output to the run's study.log when ``to_log``)."""
+    run_dir, cmd = item
+    print(f"[{tag}] " + " ".join(cmd), flush=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / "study.log", "a") as log:
+        out = {"stdout": log, "stderr": subprocess.STDOUT} if to_log else {}
+        code = subprocess.call(cmd, cwd=ROOT, **out)
+    print(f"[{tag}] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}", flush=True)
+    return code
+
+
 def run(args) -> int:
     """Run the grid, ``args.jobs`` train.py processes at a time (each with cores/jobs threads)."""
     if args.jobs < 1:
@@ -74,15 +86,8 @@ def run(args) -> int:
     todo = _commands(args)
 
     def one(item) -> int:
-        run_dir, cmd = item
-        print("[study] " + " ".join(cmd), flush=True)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        with open(run_dir / "study.log", "a") as log:
-            # one job prints to the terminal; several would interleave, so each logs to its run
-            out = {"stdout": log, "stderr": subprocess.STDOUT} if args.jobs > 1 else {}
-            code = subprocess.call(cmd, cwd=ROOT, **out)
-        print(f"[study] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}", flush=True)
-        return code
+        # one job prints to the terminal; several would interleave, so each logs to its run
+        return _train_one(item, "study", to_log=args.jobs > 1)
 
     if args.jobs == 1:
         for item in todo:
@@ -257,17 +262,8 @@ def sweep_run(args) -> int:
     print(f"[sweep] {len(todo)} runs to do", flush=True)
     args.jobs = max(1, args.jobs)
 
-    def one(item) -> int:
-        run_dir, cmd = item
-        print("[sweep] " + " ".join(cmd[1:]), flush=True)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        with open(run_dir / "study.log", "a") as log:
-            code = subprocess.call(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
-        print(f"[sweep] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}", flush=True)
-        return code
-
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-        codes = list(pool.map(one, todo))
+        codes = list(pool.map(lambda item: _train_one(item, "sweep", to_log=True), todo))
     return max(codes, default=0)
 
 
