@@ -27,3 +27,13 @@ helm:
     lr: 0.0007
     gae_lambda: 0.95
     ent_coef: 0.01
+lstm_ppo:
+  configuration: common_32envs
+  settings:
+    rollout_len: 64
+    epochs: 4
+    minibatches: 8
+    lr: 0.00025
+    gae_lambda: 0.95
+    ent_coef: 0.01
+    num_envs: 32
