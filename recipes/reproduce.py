@@ -22,9 +22,11 @@ as Figure 6 says, Procgen 25M frames, RandomMaze HELM's 2M, the ablations 2,000 
 ``cpu`` what fits this 2-core machine (the hours the dry run states); ``smoke`` a few hundred
 frames per run with the tiny LM (CI runs it). Every agent runs at its tuned settings
 (``settings=tuned``: recipes/configs/tuned.yaml, from the tuning sweep) where the sweep has
-chosen them, HELM's per-task settings otherwise. The runs go through ``recipes/study.py run``
-(a finished run is skipped, a stopped one resumes; ``--jobs 2`` runs two at a time), each
-experiment's table and figure through ``study.py report``, then the verdicts into REPORT.md.
+chosen them, HELM's per-task settings otherwise. The runs go through the study runner
+(``recipes/study.py``), task by task in one pool (``--jobs 2`` runs two at a time): a run
+finished in the run directories, or committed under the output folder by an earlier report,
+is skipped, and a stopped one resumes. Each experiment's table and figure are written by
+``study.py report``, then the verdicts into REPORT.md.
 """
 from __future__ import annotations
 
@@ -195,36 +197,31 @@ def tuned_agents() -> set[str]:
     return set(yaml.safe_load(path.read_text()) or {}) if path.is_file() else set()
 
 
-def _group_envs(by_env: dict[str, list[str]]) -> dict[tuple[str, ...], list[str]]:
-    """``{env: agents}`` as ``{agents: envs}`` (one study.py call per agent set)."""
-    out: dict[tuple[str, ...], list[str]] = {}
-    for env, agents in by_env.items():
-        out.setdefault(tuple(agents), []).append(env)
-    return out
-
-
-def run_experiments(budget: str, only: list[str], root: pathlib.Path, jobs: int, extra: list[str]) -> int:
+def run_experiments(budget: str, only: list[str], root: pathlib.Path, out: pathlib.Path, jobs: int,
+                    extra: list[str]) -> int:
+    """Runs every experiment's grid through one pool of ``jobs`` train.py processes, in task
+    order (a task's agents and seeds, DTQN's slower runs among them, start before the next
+    task's, so the blocks finish one after another and can be committed as they do), and
+    skips runs finished in ROOT or committed under OUT by an earlier report."""
     tuned = tuned_agents()
+    todo = []
     for name in sorted({DERIVED.get(n, n) for n in only}):
         exp = EXPERIMENTS[name]
-        # one study.py call per (frames, settings): the sweep's settings where it has chosen
-        # them, HELM's per-task settings otherwise
-        batches: dict[tuple[int, str], dict[str, list[str]]] = {}
         for env in exp.envs[budget]:
-            for agent in exp.agents:
-                key = (exp.frames_for(env, budget, agent), "tuned" if agent in tuned else "helm")
-                batches.setdefault(key, {}).setdefault(env, []).append(agent)
-        for (frames, settings), by_env in batches.items():
-            for agents, envs in _group_envs(by_env).items():
-                overrides = [*exp.overrides, f"settings={settings}", *(SMOKE if budget == "smoke" else []), *extra]
-                code = study.main(["run", "--envs", *envs, "--agents", *agents,
-                                   "--seeds", *map(str, seeds_for(budget)), "--total-frames", str(frames),
-                                   "--root", str(root / name), "--jobs", str(jobs), "--", *overrides])
-                if code:
-                    print(f"reproduce: a run of {name} failed (exit code {code}); its study.log says why",
-                          file=sys.stderr)
-                    return code
-    return 0
+            for seed in seeds_for(budget):
+                for agent in exp.agents:
+                    # the sweep's settings where it has chosen them, HELM's per-task settings otherwise
+                    settings = "tuned" if agent in tuned else "helm"
+                    overrides = [*exp.overrides, f"settings={settings}", *(SMOKE if budget == "smoke" else []),
+                                 *extra]
+                    args = argparse.Namespace(envs=[env], agents=[agent], seeds=[seed],
+                                              total_frames=exp.frames_for(env, budget, agent), root=str(root / name),
+                                              results=str(out / name), jobs=jobs, overrides=overrides)
+                    todo += study._commands(args)
+    code = study.run_commands(todo, jobs, tag="reproduce")
+    if code:
+        print(f"reproduce: a run failed (exit code {code}); its study.log says why", file=sys.stderr)
+    return code
 
 
 # ---------------------------------------------------------------------- the report
@@ -463,7 +460,7 @@ def main(argv: list[str]) -> int:
     print_plan(args.budget, only, args.jobs)
     if args.dry_run:
         return 0
-    if not args.report_only and (code := run_experiments(args.budget, only, root, args.jobs, args.overrides)):
+    if not args.report_only and (code := run_experiments(args.budget, only, root, out, args.jobs, args.overrides)):
         return code
     for name in sorted({DERIVED.get(n, n) for n in only}):
         if any((root / name).glob("*/summary.json")):

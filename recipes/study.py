@@ -12,7 +12,9 @@ each (their output goes to study.log in each run directory).
 
 ``report`` copies each run's metrics.csv, summary.json and config.json, draws one curve
 PNG per env (mean and min-max band over seeds) and writes a table of the final-window
-figures (mean ± std over seeds) to README.md in the output folder.
+figures (mean ± std over seeds) to README.md in the output folder. The table covers every
+run in the output folder, those copied there by earlier reports included, so a study spread
+over sessions (or clones) reports all its committed runs; ``run --results OUT`` skips them.
 
 ``sweep run`` runs the tuning grid of recipes/configs/sweep.yaml (each agent's
 configurations x tasks x seeds, the same budget for all; resumable like ``run``) and
@@ -54,8 +56,9 @@ def _commands(args) -> list[tuple[pathlib.Path, list[str]]]:
         for seed in args.seeds:
             for agent in args.agents:
                 run_dir = _run_dir(root, agent, env, seed)
-                summary = run_dir / "summary.json"
-                if summary.is_file() and json.loads(summary.read_text()).get("frames", 0) >= args.total_frames:
+                # done here, or done in an earlier session and its files committed by `report`
+                committed = pathlib.Path(args.results) / run_dir.name if getattr(args, "results", None) else None
+                if _finished(run_dir, args.total_frames) or (committed and _finished(committed, args.total_frames)):
                     print(f"[study] done already: {run_dir}", flush=True)
                     continue
                 where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
@@ -79,24 +82,31 @@ def _train_one(item: tuple[pathlib.Path, list[str]], tag: str, to_log: bool) -> 
     return code
 
 
-def run(args) -> int:
-    """Run the grid, ``args.jobs`` train.py processes at a time (each with cores/jobs threads)."""
-    if args.jobs < 1:
-        raise SystemExit(f"--jobs must be at least 1, got {args.jobs}")
-    todo = _commands(args)
+def run_commands(todo: list[tuple[pathlib.Path, list[str]]], jobs: int, tag: str = "study") -> int:
+    """Runs train.py commands in order, ``jobs`` at a time; one job stops at the first
+    failure, several run the rest and return the largest exit code."""
+    if jobs < 1:
+        raise SystemExit(f"--jobs must be at least 1, got {jobs}")
 
     def one(item) -> int:
         # one job prints to the terminal; several would interleave, so each logs to its run
-        return _train_one(item, "study", to_log=args.jobs > 1)
+        return _train_one(item, tag, to_log=jobs > 1)
 
-    if args.jobs == 1:
+    if jobs == 1:
         for item in todo:
             if code := one(item):
                 return code
         return 0
-    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+    with concurrent.futures.ThreadPoolExecutor(jobs) as pool:
         codes = list(pool.map(one, todo))
     return max(codes, default=0)
+
+
+def run(args) -> int:
+    """Run the grid, ``args.jobs`` train.py processes at a time (each with cores/jobs threads)."""
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs must be at least 1, got {args.jobs}")
+    return run_commands(_commands(args), args.jobs)
 
 
 def report(args) -> int:
@@ -110,20 +120,23 @@ def report(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     by_env: dict[str, list[pathlib.Path]] = defaultdict(list)
     finals: dict[tuple[str, str], list[dict]] = defaultdict(list)
-    env_config: dict[str, dict] = {}  # the first run's config of each env (task defaults differ per env)
+    configs: dict[tuple[str, str], dict] = {}  # the first run's config of each (env, agent)
+    # the finished runs of ROOT join those committed in OUT by earlier reports (an earlier
+    # session's runs, whose run directories may be gone): the tables cover the folder
     for summary_path in sorted(root.glob("*/summary.json")):
-        run_dir = summary_path.parent
-        summary = json.loads(summary_path.read_text())
-        dest = out / run_dir.name
+        dest = out / summary_path.parent.name
         dest.mkdir(exist_ok=True)
         for name in ("metrics.csv", "summary.json", "config.json"):
-            if (run_dir / name).is_file():
-                shutil.copy(run_dir / name, dest / name)
-        by_env[summary["env"]].append(dest)
+            if (summary_path.parent / name).is_file():
+                shutil.copy(summary_path.parent / name, dest / name)
+    for summary_path in sorted(out.glob("*/summary.json")):
+        run_dir = summary_path.parent
+        summary = json.loads(summary_path.read_text())
+        by_env[summary["env"]].append(run_dir)
         summary["frames_to_threshold"] = frames_to_return(read_metrics(run_dir), args.threshold, summary["final_window"])
         finals[(summary["env"], summary["agent"])].append(summary)
-        if summary["env"] not in env_config and (run_dir / "config.json").is_file():
-            env_config[summary["env"]] = json.loads((run_dir / "config.json").read_text())
+        if (summary["env"], summary["agent"]) not in configs and (run_dir / "config.json").is_file():
+            configs[(summary["env"], summary["agent"])] = json.loads((run_dir / "config.json").read_text())
     lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
              "frames of each run; mean ± std over seeds, and for the final return the mean with its 95% bootstrap "
              "interval over seeds.", ""]
@@ -188,7 +201,9 @@ def report(args) -> int:
     for env, dirs in by_env.items():
         for d in dirs:
             grid_runs[env][json.loads((d / "summary.json").read_text())["agent"]].append(d)
-    per_iteration = {env: int(c["num_envs"]) * int(c["rollout_len"]) for env, c in env_config.items()}
+    # the PPO-epoch axis: the iteration of a PPO agent's run (DTQN's iterations are collection rounds)
+    per_iteration = {env: int(c["num_envs"]) * int(c["rollout_len"])
+                     for (env, agent), c in sorted(configs.items(), reverse=True) if agent != "dtqn"}
     frames = ", ".join(sorted({f"{min(r['frames'] for r in runs) // 1000}k" for runs in finals.values()}))
     plot_task_grid(grid_runs, out / "figure.png", title=f"{out.name}: {frames} frames per run",
                    frames_per_iteration=per_iteration)
@@ -197,10 +212,14 @@ def report(args) -> int:
         png = out / f"curves_{env.replace('/', '-').replace(':', '-')}.png"
         plot_runs(dirs, png, title=env)
         lines.append(f"![{env}]({png.name})")
-    keys = ("env_options", "num_envs", "rollout_len", "lr", "ent_coef", "ent_coef_final", "lm", "beta", "window")
-    for env, config in sorted(env_config.items()):
-        lines += ["", f"Configuration on {env} (keys every agent shares): "
-                  + ", ".join(f"`{k}={config.get(k)}`" for k in keys)]
+    keys = ("settings", "env_options", "num_envs", "rollout_len", "epochs", "minibatches", "lr", "ent_coef",
+            "gae_lambda", "lm", "beta", "window")
+    for env in envs:
+        lines += ["", f"Configuration on {env} (each agent's first run; DTQN's own keys in its config.json):", "",
+                  "| agent | " + " | ".join(keys) + " |", "| --- " * (len(keys) + 1) + "|"]
+        for agent in agents:
+            if (config := configs.get((env, agent))) is not None:
+                lines.append(f"| {agent} | " + " | ".join(str(config.get(k, "")) for k in keys) + " |")
     (out / "README.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'README.md'}")
     return 0
@@ -381,6 +400,8 @@ def main(argv: list[str]) -> int:
     p_run.add_argument("--root", required=True)
     p_run.add_argument("--jobs", type=int, default=1,
                        help="train.py processes at once, each with cores/jobs torch threads (default 1)")
+    p_run.add_argument("--results", default=None,
+                       help="a report folder (study.py report --out): runs whose files are committed there are done")
     p_run.add_argument("overrides", nargs="*", help="extra key=value overrides for train.py (after --)")
     p_rep = sub.add_parser("report", help="copy results and write the table and curves")
     p_rep.add_argument("--root", required=True)

@@ -113,7 +113,7 @@ def _fake_run(root: pathlib.Path, agent: str, env: str, seed: int, final: float)
     (d / "summary.json").write_text(json.dumps({
         "agent": agent, "env": env, "seed": seed, "frames": 20480, "final_return": final,
         "final_episode_length": 20.0, "final_success_rate": final, "final_window": 20480}))
-    (d / "config.json").write_text(json.dumps({"num_envs": 16, "rollout_len": 128, "env_options": {}}))
+    (d / "config.json").write_text(json.dumps({"num_envs": 16, "rollout_len": 128, "env_options": {}, "lr": 7e-4}))
 
 
 def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_improvement(tmp_path):
@@ -129,3 +129,23 @@ def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_impro
     assert "| elsllm | 2 | 6 | 0.910 |" in table  # the IQM over both tasks' six runs
     assert "| ppo | 1.00 | [1.00, 1.00] |" in table  # every ELSLLM run beats every PPO run
     assert (out / "figure.png").is_file()
+
+
+def test_report_keeps_the_committed_runs_of_earlier_sessions_and_study_skips_them(tmp_path):
+    root, out = tmp_path / "runs", tmp_path / "out"
+    _fake_run(root, "elsllm", "Unlock", 0, 0.9)
+    assert _py("recipes/study.py", "report", "--root", str(root), "--out", str(out)).returncode == 0
+    # a later session: the run directories are gone, a new run is finished
+    shutil.rmtree(root)
+    _fake_run(root, "elsllm", "Unlock", 1, 0.8)
+    res = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out))
+    assert res.returncode == 0, res.stderr[-2000:]
+    table = (out / "README.md").read_text()
+    assert "| Unlock | elsllm | 2 | 20480 | 0.850 ± 0.071 |" in table  # both sessions' seeds
+    assert "| elsllm |  | {} | 16 | 128 |  |  | 0.0007 |" in table  # the agent's configuration row
+    # the study runner counts the committed seed 0 as done and runs only seed 2
+    args = ["recipes/study.py", "run", "--envs", "Unlock", "--agents", "elsllm", "--seeds", "0", "2",
+            "--total-frames", "20480", "--root", str(tmp_path / "new"), "--results", str(out), "--", "nokey=1"]
+    again = _py(*args)
+    assert "done already" in again.stdout and "elsllm_Unlock_s0" in again.stdout
+    assert "FAILED" in again.stdout and "elsllm_Unlock_s2" in again.stdout  # it tried seed 2 (bad key: fails fast)

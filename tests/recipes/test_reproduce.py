@@ -47,6 +47,27 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     assert bad.returncode == 2 and "unknown experiment(s) fig9" in bad.stderr
 
 
+def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path, monkeypatch):
+    reproduce = _module()
+    seen = {}
+
+    def capture(todo, jobs, tag):
+        seen.update(todo=todo, jobs=jobs)
+        return 0
+
+    monkeypatch.setattr(reproduce.study, "run_commands", capture)
+    committed = tmp_path / "out" / "fig6" / "ppo_DoorKey-5x5_s0"
+    committed.mkdir(parents=True)
+    (committed / "summary.json").write_text('{"frames": 300000}')
+    assert reproduce.run_experiments("cpu", ["table1"], tmp_path / "runs", tmp_path / "out", 2, []) == 0
+    names = [run_dir.name for run_dir, _ in seen["todo"]]
+    assert seen["jobs"] == 2 and len(names) == 7 * 5 * 3 - 1 and "ppo_DoorKey-5x5_s0" not in names
+    tasks = [name.split("_")[-2] for name in names]
+    assert tasks == sorted(tasks, key=reproduce.MINIGRID.index)  # one task's runs before the next task's
+    first = dict(arg.split("=", 1) for arg in seen["todo"][names.index("dtqn_DoorKey-5x5_s0")][1][2:] if "=" in arg)
+    assert first["total_frames"] == "150000" and first["threads"] == "1"
+
+
 @pytest.mark.procgen
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
     res = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "smoke", "--root", str(tmp_path)],
