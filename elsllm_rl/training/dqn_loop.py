@@ -31,8 +31,8 @@ from elsllm_rl.training.run_files import (
 )
 from elsllm_rl.training.training_env import make_training_env
 
-__all__ = ["exploration_frames", "make_slice_buffer", "planned_updates", "sample_slices", "slice_mask",
-           "target_update_interval", "train_dtqn"]
+__all__ = ["exploration_frames", "load_replay", "make_slice_buffer", "planned_updates", "replay_state",
+           "sample_slices", "slice_mask", "target_update_interval", "train_dtqn"]
 
 logger = logging.getLogger(__name__)
 
@@ -60,6 +60,26 @@ def make_slice_buffer(capacity: int, context: int, batch_slices: int) -> ReplayB
         output_layout="batch_time",
     )
     return ReplayBuffer(storage=LazyTensorStorage(capacity), sampler=sampler, batch_size=batch_slices * context)
+
+
+def replay_state(buffer: ReplayBuffer) -> dict:
+    """What a checkpoint keeps of the replay buffer: its filled steps, the write position, and
+    the next free trajectory id (a resumed collector numbers its trajectories from 0 again).
+
+    About 320 bytes a step on MiniGrid's symbolic view (100 MB at 300k steps)."""
+    n = len(buffer)
+    data = buffer.storage[:n].clone() if n else None
+    next_id = int(data.get(("collector", "traj_ids")).max()) + 1 if n else 0
+    return {"data": data, "writer": buffer.writer.state_dict(), "next_traj_id": next_id}
+
+
+def load_replay(buffer: ReplayBuffer, state: dict) -> int:
+    """Refills an empty ``buffer`` from :func:`replay_state`: the same steps at the same storage
+    positions and write cursor. Returns the offset to add to the resumed run's trajectory ids."""
+    if state["data"] is not None:
+        buffer.extend(state["data"])
+        buffer.writer.load_state_dict(state["writer"])
+    return state["next_traj_id"]
 
 
 def slice_mask(steps: torch.Tensor) -> torch.Tensor:
@@ -123,7 +143,10 @@ def train_dtqn(cfg: dict) -> dict:
     Targets are Double Q-learning's (``dtqn_double_q=true``): with the plain
     ``max_a Q_target`` the sparse-reward MiniGrid runs of ``docs/results`` overestimated
     every value and never learned. The replay buffer is not checkpointed: a resumed run
-    refills it (without a second random prefill).
+    The replay buffer is checkpointed with the run (its filled steps, about 100 MB at 300k
+    MiniGrid steps), so a resumed run samples from everything it had collected; a checkpoint
+    written before the buffer was kept resumes with an empty one, refilled without a second
+    random prefill.
     """
     run_dir, state = prepare_run_dir(cfg)
     if cfg["num_workers"] != 1 or cfg.get("collector", "local") != "local":
@@ -154,6 +177,12 @@ def train_dtqn(cfg: dict) -> dict:
         agent.exploration.step(exploration_frames(0, frames_done, cfg["dtqn_prefill"]))
         set_rng_states(state["rng"])
     buffer = make_slice_buffer(cfg["dtqn_buffer"], cfg["dtqn_context"], cfg["dtqn_batch"])
+    traj_offset = 0  # added to the collector's trajectory ids, which restart at 0 on resume
+    if state is not None:
+        if "replay" in state:
+            traj_offset = load_replay(buffer, state["replay"])
+        else:
+            logger.warning("this checkpoint predates the kept replay buffer: the run resumes with an empty one")
 
     frames_per_batch = cfg["num_envs"] * cfg["rollout_len"]
     remaining = max(cfg["total_frames"] - frames_done, 0)
@@ -173,6 +202,7 @@ def train_dtqn(cfg: dict) -> dict:
         save_checkpoint(run_dir, {
             "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(), "config": cfg,
             "frames": frames_done, "iteration": iteration, "episodes": episodes.state_dict(), "updates": updates_done,
+            "replay": replay_state(buffer),
         })
 
     try:
@@ -184,6 +214,7 @@ def train_dtqn(cfg: dict) -> dict:
             frames_done += data.numel()
             flat = data.reshape(-1)
             flat.set("episode_step", flat.get("episode_length").reshape(-1))  # the slice sampler's step key
+            flat.set(("collector", "traj_ids"), flat.get(("collector", "traj_ids")) + traj_offset)
             buffer.extend(flat.select(*_STORED))
             agent.exploration.step(exploration_frames(frames_done - data.numel(), frames_done, cfg["dtqn_prefill"]))
             losses, q_means = [], []

@@ -174,3 +174,25 @@ def test_double_q_targets_value_the_online_argmax_with_the_target_network():
                            (False, target_next.max(-1).values)):
         expected = ((q_taken - (reward + 0.9 * alive * q_next)) ** 2).mean()
         torch.testing.assert_close(losses[double](data.clone())["loss"].detach(), expected)
+
+
+def test_the_replay_buffer_is_checkpointed_and_restored_with_fresh_trajectory_ids(tmp_path):
+    from elsllm_rl.training.dqn_loop import load_replay, replay_state
+
+    keys = ["agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
+            "dtqn_prefill=16", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4",
+            "dtqn_target_update_frames=40", "progress=false", "checkpoint_every=1"]
+    train(load_config([*keys, "total_frames=48", f"run_dir={tmp_path / 'run'}"]))
+    saved = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["replay"]
+    assert saved["data"].shape == (48,) and saved["next_traj_id"] == 2  # 2 envs, no episode ended yet
+    train(load_config([*keys, "total_frames=80", f"resume={tmp_path / 'run'}"]))
+    again = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["replay"]
+    assert again["data"].shape == (80,)  # the first 48 steps kept, in place, 32 new ones after them
+    assert (again["data"][:48] == saved["data"]).all()
+    new_ids = again["data"]["collector", "traj_ids"][48:]
+    assert int(new_ids.min()) >= 2  # the resumed envs' trajectories are not taken for the old ones
+    # a round trip through an empty buffer: same steps, same write position
+    buffer = make_slice_buffer(100, 6, 4)
+    assert load_replay(buffer, again) == again["next_traj_id"]
+    assert len(buffer) == 80 and buffer.writer.state_dict()["_cursor"] == 80
+    assert (replay_state(buffer)["data"] == again["data"]).all()
