@@ -320,20 +320,27 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         ran = [e for e in envs if all(v[e][o] != "not run" for o in base)]
         behind = [e for e in ran if any(v[e][o] == "behind" for o in base)]
         decided = [e for e in ran if all(v[e][o] in ("ahead", "level") for o in base)]
-        verdict = ("inconclusive at this budget (not run)" if not ran else "does not hold" if behind
-                   else "holds" if len(decided) == len(envs) else "inconclusive at this budget")
+        partial = f" ({len(ran)} of {len(envs)} tasks run)" if len(ran) < len(envs) else ""
+        some = any(v[e][o] != "not run" for e in envs for o in base)
+        verdict = ("inconclusive at this budget (" + ("no task has every baseline's runs yet" if some else "not run")
+                   + ")" if not ran else "does not hold" if behind
+                   else "holds" if len(decided) == len(envs) else "inconclusive at this budget" + partial)
         lines += _verdict_lines(
             "Figure 6: ELSLLM best or on par with the strongest baseline on every MiniGrid task",
             "ELSLLM consistently achieves either the best results or on par with the strongest baseline.",
             verdict, [*rows, "", f"Behind some baseline on: {', '.join(behind) or 'none'}."])
-        helm_v = [v[e]["helm"] for e in ran]
+        with_helm = [e for e in envs if v[e]["helm"] != "not run"]
+        helm_v = [v[e]["helm"] for e in with_helm]
         lines += _verdict_lines(
             "Figure 6: HELM significantly inferior to ELSLLM", "HELM ... remains significantly inferior to ELSLLM.",
-            "inconclusive at this budget (not run)" if not ran else
-            "holds" if helm_v and all(x == "ahead" for x in helm_v) else
-            "does not hold" if any(x == "behind" for x in helm_v) or helm_v.count("level") > len(helm_v) / 2
-            else "inconclusive at this budget",
-            ["ELSLLM vs HELM per task: " + (", ".join(e + " " + v[e]["helm"] for e in ran) or "not run") + "."])
+            "inconclusive at this budget (not run)" if not helm_v else
+            # behind anywhere, or level on most of the seven tasks, decides it before every task has run
+            "does not hold" if any(x == "behind" for x in helm_v) or helm_v.count("level") > len(envs) / 2 else
+            "holds" if len(helm_v) == len(envs) and all(x == "ahead" for x in helm_v) else
+            "inconclusive at this budget" + (f" ({len(helm_v)} of {len(envs)} tasks run)"
+                                             if len(helm_v) < len(envs) else ""),
+            ["ELSLLM vs HELM per task: " + ", ".join(e + " " + v[e]["helm"] for e in with_helm) + "."
+             if with_helm else "ELSLLM vs HELM per task: not run."])
         rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"])
         got = [vl[e]["ppo"] for e in envs if vl[e]["ppo"] in ("ahead", "behind", "level")]  # decided comparisons
         lines += _verdict_lines(
