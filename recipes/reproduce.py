@@ -18,9 +18,10 @@ Experiments (``--only``, names as in the seed):
   view for DoorKey-5x5, Unlock and RedBlueDoors-6x6.
 
 Budgets: ``paper`` is the seed's (MiniGrid 1,000 or 2,000 PPO epochs of 2,048 frames by task
-as Figure 6 says, Procgen 25M frames, RandomMaze HELM's 2M, the ablations 2,000 epochs);
-``cpu`` what fits this 2-core machine (the hours the dry run states); ``smoke`` a few hundred
-frames per run with the tiny LM (CI runs it). Every agent runs at its tuned settings
+as Figure 6 says, Procgen 25M frames, RandomMaze HELM's 2M, the ablations 2,000 epochs) and
+runs on the GPU where there is one (``device=auto``); ``cpu`` what fits this 2-core machine
+(the hours the dry run states); ``smoke`` a few hundred frames per run with the tiny LM (CI
+runs it). Every agent runs at its tuned settings
 (``settings=tuned``: recipes/configs/tuned.yaml, from the tuning sweep) where the sweep has
 chosen them, HELM's per-task settings otherwise. The runs go through the study runner
 (``recipes/study.py``), task by task in one pool (``--jobs 2`` runs two at a time): a run
@@ -212,8 +213,9 @@ def run_experiments(budget: str, only: list[str], root: pathlib.Path, out: pathl
                 for agent in exp.agents:
                     # the sweep's settings where it has chosen them, HELM's per-task settings otherwise
                     settings = "tuned" if agent in tuned else "helm"
+                    # the paper's budgets are GPU work: its runs take the GPU where there is one
                     overrides = [*exp.overrides, f"settings={settings}", *(SMOKE if budget == "smoke" else []),
-                                 *extra]
+                                 *(["device=auto"] if budget == "paper" else []), *extra]
                     args = argparse.Namespace(envs=[env], agents=[agent], seeds=[seed],
                                               total_frames=exp.frames_for(env, budget, agent), root=str(root / name),
                                               results=str(out / name), jobs=jobs, overrides=overrides)

@@ -65,7 +65,10 @@ def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path,
     tasks = [name.split("_")[-2] for name in names]
     assert tasks == sorted(tasks, key=reproduce.MINIGRID.index)  # one task's runs before the next task's
     first = dict(arg.split("=", 1) for arg in seen["todo"][names.index("dtqn_DoorKey-5x5_s0")][1][2:] if "=" in arg)
-    assert first["total_frames"] == "150000" and first["threads"] == "1"
+    assert first["total_frames"] == "150000" and first["threads"] == "1" and "device" not in first
+    reproduce.run_experiments("paper", ["fig8"], tmp_path / "runs", tmp_path / "out", 1, ["device=cpu"])
+    for _, cmd in seen["todo"]:  # the paper's budget takes a GPU where there is one; the user's word wins
+        assert cmd.index("device=auto") < cmd.index("device=cpu")
 
 
 @pytest.mark.procgen
