@@ -472,7 +472,7 @@ def main(argv: list[str]) -> int:
     if not args.report_only and (code := run_experiments(args.budget, only, root, out, args.jobs, args.overrides)):
         return code
     for name in sorted({DERIVED.get(n, n) for n in only}):
-        if any((root / name).glob("*/summary.json")):
+        if any((root / name).glob("*/summary.json")) or any((out / name).glob("*/summary.json")):
             study.main(["report", "--root", str(root / name), "--out", str(out / name)])
     if "table2" in only:
         value_error_table(args.budget, root, out, args.episodes or (4 if args.budget == "smoke" else 100))
