@@ -113,7 +113,7 @@ def report(args) -> int:
     sys.path.insert(0, str(ROOT))
     from elsllm_rl.evaluation import frames_to_return, plot_runs, read_metrics
     from elsllm_rl.evaluation.aggregate import iqm, probability_of_improvement, stratified_bootstrap_ci
-    from elsllm_rl.evaluation.figures import plot_task_grid
+    from elsllm_rl.evaluation.figures import plot_metric_panels, plot_task_grid
     from elsllm_rl.evaluation.statistics import bootstrap_ci
 
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
@@ -208,6 +208,11 @@ def report(args) -> int:
     plot_task_grid(grid_runs, out / "figure.png", title=f"{out.name}: {frames} frames per run",
                    frames_per_iteration=per_iteration)
     lines += ["![all tasks](figure.png)", ""]
+    if "RandomMaze" in grid_runs:  # the seed's Figure 5: reward as exp(R), episode length, success rate
+        plot_metric_panels(grid_runs["RandomMaze"], out / "figure5_RandomMaze.png",
+                           title=f"RandomMaze: {frames} frames per run (reward drawn as exp(R), as the seed does)",
+                           frames_per_iteration=per_iteration.get("RandomMaze"))
+        lines += ["![RandomMaze: reward, episode length, success rate](figure5_RandomMaze.png)", ""]
     for env, dirs in sorted(by_env.items()):
         png = out / f"curves_{env.replace('/', '-').replace(':', '-')}.png"
         plot_runs(dirs, png, title=env)

@@ -3,14 +3,19 @@ from __future__ import annotations
 
 import json
 import pathlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from elsllm_rl.evaluation.plots import _frames_formatter, read_metrics, save_figure, smoothed_curve
+from elsllm_rl.evaluation.plots import (
+    _frames_formatter,
+    read_metrics,
+    save_figure,
+    smoothed_curve,
+)
 from elsllm_rl.evaluation.statistics import bootstrap_ci
 
-__all__ = ["TASK_ABBREVIATIONS", "plot_sweep", "plot_task_grid", "return_curve"]
+__all__ = ["TASK_ABBREVIATIONS", "metric_curve", "plot_metric_panels", "plot_sweep", "plot_task_grid"]
 
 #: the seed's task abbreviations (Figure 6)
 TASK_ABBREVIATIONS = {
@@ -19,15 +24,66 @@ TASK_ABBREVIATIONS = {
 }
 
 
-def return_curve(run_dir: str | pathlib.Path, grid: np.ndarray, smooth: int = 5) -> np.ndarray:
-    """A run's episode return on a frame ``grid`` (:func:`~elsllm_rl.evaluation.plots.smoothed_curve`;
-    NaN where the run never finished an episode)."""
-    curve = smoothed_curve(read_metrics(run_dir), "episode_return", grid, smooth)
+def metric_curve(run_dir: str | pathlib.Path, grid: np.ndarray, key: str = "episode_return",
+                 smooth: int = 5) -> np.ndarray:
+    """A run's metrics column (the episode return by default) on a frame ``grid``
+    (:func:`~elsllm_rl.evaluation.plots.smoothed_curve`; NaN where the run never finished
+    an episode)."""
+    curve = smoothed_curve(read_metrics(run_dir), key, grid, smooth)
     return np.full(grid.shape, np.nan) if curve is None else curve
 
 
-def _final(run_dir: pathlib.Path) -> float:
-    return float(json.loads((pathlib.Path(run_dir) / "summary.json").read_text())["final_return"])
+def _final(run_dir: pathlib.Path, key: str = "final_return") -> float:
+    value = json.loads((pathlib.Path(run_dir) / "summary.json").read_text()).get(key)
+    return float("nan") if value is None else float(value)
+
+
+def _curves(ax, dirs: Sequence[str | pathlib.Path], key: str, colour: str, label: str,
+            transform: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+    """The mean over seeds of a metrics column and its 95% bootstrap band, on ``ax``."""
+    end = min(read_metrics(d)["frames"].max() for d in dirs)
+    grid = np.linspace(0, end, 150)
+    curves = np.stack([metric_curve(d, grid, key) for d in dirs])
+    if transform is not None:
+        curves = transform(curves)
+    ax.plot(grid, np.nanmean(curves, 0), color=colour, label=f"{label} (n={len(dirs)})", lw=1.4)
+    if len(dirs) > 1:
+        band = np.array([bootstrap_ci(curves[:, i][~np.isnan(curves[:, i])])[1:] for i in range(len(grid))])
+        ax.fill_between(grid, band[:, 0], band[:, 1], color=colour, alpha=0.2, lw=0)
+
+
+def _bars(ax, finals: Mapping[str, Sequence[float]], colours: Mapping[str, str], ylabel: str) -> None:
+    """Bars of each agent's mean over seeds, with 95% bootstrap whiskers."""
+    names, means, errs = [], [], []
+    for agent, values in finals.items():
+        mean, low, high = bootstrap_ci([v for v in values if not np.isnan(v)])
+        names.append(agent)
+        means.append(mean)
+        errs.append((mean - low, high - mean))
+    x = np.arange(len(names))
+    ax.bar(x, means, color=[colours[a] for a in names], yerr=np.array(errs).T if errs else None, capsize=3)
+    ax.set_xticks(x, names, rotation=45, ha="right", fontsize=7)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.tick_params(labelsize=7)
+
+
+def _epoch_axis(ax, frames_per_iteration: int) -> None:
+    sec = ax.secondary_xaxis("top", functions=(lambda f, p=frames_per_iteration: f / p,
+                                                lambda e, p=frames_per_iteration: e * p))
+    sec.set_xlabel("PPO epochs", fontsize=7)
+    sec.tick_params(labelsize=6)
+
+
+def _finish(fig, axes, n_agents: int, title: str | None, out: str | pathlib.Path) -> pathlib.Path:
+    """One legend for every panel (the first panel's agents), the title, the PNG."""
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, [label.split(" (")[0] for label in labels], loc="upper center", ncol=n_agents,
+                   fontsize=8, bbox_to_anchor=(0.5, 1.0))
+    if title:
+        fig.suptitle(title, fontsize=9, y=0.95)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
+    return save_figure(fig, out)
 
 
 def plot_task_grid(
@@ -58,53 +114,87 @@ def plot_task_grid(
     fig, axes = plt.subplots(2, len(tasks), figsize=(3.3 * len(tasks), 5.6), squeeze=False)
     for col, task in enumerate(tasks):
         top, bottom = axes[0, col], axes[1, col]
-        for agent in agents:
-            dirs = list(runs[task].get(agent, []))
-            if not dirs:
-                continue
-            end = min(read_metrics(d)["frames"].max() for d in dirs)
-            grid = np.linspace(0, end, 150)
-            curves = np.stack([return_curve(d, grid) for d in dirs])
-            mean = np.nanmean(curves, 0)
-            top.plot(grid, mean, color=colours[agent], label=f"{agent} (n={len(dirs)})", lw=1.4)
-            if len(dirs) > 1:
-                band = np.array([bootstrap_ci(curves[:, i][~np.isnan(curves[:, i])])[1:] for i in range(len(grid))])
-                top.fill_between(grid, band[:, 0], band[:, 1], color=colours[agent], alpha=0.2, lw=0)
+        present = [a for a in agents if runs[task].get(a)]
+        for agent in present:
+            _curves(top, list(runs[task][agent]), "episode_return", colours[agent], agent)
         top.set_title(TASK_ABBREVIATIONS.get(task, task), fontsize=10)
         top.set_xlabel("environment frames", fontsize=8)
         top.xaxis.set_major_formatter(_frames_formatter())
         top.tick_params(labelsize=7)
         if frames_per_iteration and task in frames_per_iteration:
-            per = frames_per_iteration[task]
-            sec = top.secondary_xaxis("top", functions=(lambda f, p=per: f / p, lambda e, p=per: e * p))
-            sec.set_xlabel("PPO epochs", fontsize=7)
-            sec.tick_params(labelsize=6)
-        names, means, errs = [], [], []
-        for agent in agents:
-            dirs = list(runs[task].get(agent, []))
-            if not dirs:
-                continue
-            finals = [_final(d) for d in dirs]
-            mean, low, high = bootstrap_ci(finals)
-            names.append(agent)
-            means.append(mean)
-            errs.append((mean - low, high - mean))
-        x = np.arange(len(names))
-        bottom.bar(x, means, color=[colours[a] for a in names],
-                   yerr=np.array(errs).T if errs else None, capsize=3)
-        bottom.set_xticks(x, names, rotation=45, ha="right", fontsize=7)
-        bottom.set_ylabel("final return", fontsize=8)
-        bottom.tick_params(labelsize=7)
+            _epoch_axis(top, frames_per_iteration[task])
+        _bars(bottom, {a: [_final(d) for d in runs[task][a]] for a in present}, colours, "final return")
         if col == 0:
             top.set_ylabel("episode return", fontsize=8)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, [label.split(" (")[0] for label in labels], loc="upper center", ncol=len(agents),
-                   fontsize=8, bbox_to_anchor=(0.5, 1.0))
-    if title:
-        fig.suptitle(title, fontsize=9, y=0.95)
-    fig.tight_layout(rect=(0, 0, 1, 0.92))
-    return save_figure(fig, out)
+    return _finish(fig, axes, len(agents), title, out)
+
+
+#: the metrics of the seed's Figure 5: (metrics.csv column, summary.json key, axis label)
+FIGURE5_METRICS = (("episode_return", "final_return", "episode reward"),
+                   ("episode_length", "final_episode_length", "episode length"),
+                   ("success_rate", "final_success_rate", "success rate"))
+
+
+def plot_metric_panels(
+    runs: Mapping[str, Sequence[str | pathlib.Path]],
+    out: str | pathlib.Path,
+    title: str | None = None,
+    metrics: Sequence[tuple[str, str, str]] = FIGURE5_METRICS,
+    exp_reward: bool = True,
+    frames_per_iteration: int | None = None,
+) -> pathlib.Path:
+    """The seed's Figure 5 layout for one task: one column per metric (episode reward,
+    episode length, success rate), curves over frames (mean over seeds, 95% bootstrap band)
+    on top and bars of the final-20,480-frame value (mean over seeds, 95% bootstrap
+    whiskers) below.
+
+    With ``exp_reward`` the reward is drawn as ``exp(R)``, as the seed does for RandomMaze
+    (whose returns go down to -1): the exponential of each run's mean return, per point of
+    the curve and for the final value.
+
+    Args:
+        runs: ``{agent: [run directories (seeds)]}``.
+        out: the PNG path.
+        title: figure title (say the task and the budget).
+        metrics: ``(metrics.csv column, summary.json key, label)`` per column.
+        exp_reward: draw ``episode_return`` as ``exp(R)``.
+        frames_per_iteration: a second x-axis in PPO epochs of this many frames.
+
+    Examples:
+        >>> import json, pathlib, tempfile
+        >>> d = pathlib.Path(tempfile.mkdtemp()) / "ppo_RandomMaze_s0"; d.mkdir()
+        >>> _ = (d / "metrics.csv").write_text("frames,episode_return,episode_length,success_rate\\n"
+        ...                                    "2048,-0.5,30,0.2\\n4096,0.2,20,0.6\\n")
+        >>> _ = (d / "summary.json").write_text(json.dumps(
+        ...     {"final_return": 0.2, "final_episode_length": 20, "final_success_rate": 0.6}))
+        >>> plot_metric_panels({"ppo": [d]}, d.parent / "fig5.png").name
+        'fig5.png'
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    agents = sorted(a for a in runs if runs[a])
+    colours = {a: f"C{i}" for i, a in enumerate(agents)}
+    fig, axes = plt.subplots(2, len(metrics), figsize=(3.4 * len(metrics), 5.6), squeeze=False)
+    for col, (column, final_key, label) in enumerate(metrics):
+        top, bottom = axes[0, col], axes[1, col]
+        exp = exp_reward and column == "episode_return"
+        shown = f"exp({label})" if exp else label
+        for agent in agents:
+            _curves(top, list(runs[agent]), column, colours[agent], agent, np.exp if exp else None)
+        top.set_title(shown, fontsize=10)
+        top.set_xlabel("environment frames", fontsize=8)
+        top.xaxis.set_major_formatter(_frames_formatter())
+        top.tick_params(labelsize=7)
+        if frames_per_iteration:
+            _epoch_axis(top, frames_per_iteration)
+        finals = {a: [_final(d, final_key) for d in runs[a]] for a in agents}
+        if exp:
+            finals = {a: list(np.exp(v)) for a, v in finals.items()}
+        _bars(bottom, finals, colours, f"final {shown}")
+    return _finish(fig, axes, len(agents), title, out)
 
 
 def plot_sweep(rows: Sequence[Mapping], out: str | pathlib.Path, title: str | None = None) -> pathlib.Path:

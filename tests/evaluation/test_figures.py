@@ -1,0 +1,36 @@
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+
+from elsllm_rl.evaluation.figures import metric_curve, plot_metric_panels, plot_task_grid
+
+
+def _run(root: pathlib.Path, name: str, returns: list[float]) -> pathlib.Path:
+    d = root / name
+    d.mkdir(parents=True)
+    rows = ["frames,episode_return,episode_length,success_rate"]
+    rows += [f"{(i + 1) * 2048},{r},{30 - i},{(r + 1) / 2}" for i, r in enumerate(returns)]
+    (d / "metrics.csv").write_text("\n".join(rows) + "\n")
+    (d / "summary.json").write_text(json.dumps({"final_return": returns[-1], "final_episode_length": 30.0 - len(returns),
+                                                "final_success_rate": (returns[-1] + 1) / 2}))
+    return d
+
+
+def test_metric_curve_reads_any_column_and_is_nan_without_values(tmp_path):
+    d = _run(tmp_path, "a", [-1.0, -1.0, 0.5, 0.5, 0.5])
+    grid = np.array([2048.0, 10240.0])
+    np.testing.assert_allclose(metric_curve(d, grid, "episode_length", smooth=1), [30.0, 26.0])
+    (d / "metrics.csv").write_text("frames,episode_return\n2048,\n4096,\n")
+    assert np.isnan(metric_curve(d, grid)).all()
+
+
+def test_figure5_panels_and_the_task_grid_are_written(tmp_path):
+    runs = {"ppo": [_run(tmp_path, f"ppo{s}", [-1.0, -0.5, 0.2 + 0.1 * s]) for s in range(3)],
+            "elsllm": [_run(tmp_path, f"els{s}", [-1.0, 0.5, 0.9]) for s in range(3)]}
+    out = plot_metric_panels(runs, tmp_path / "fig5.png", title="RandomMaze", frames_per_iteration=2048)
+    assert out.is_file() and out.stat().st_size > 10_000
+    out = plot_task_grid({"RandomMaze": runs, "Unlock": {"ppo": runs["ppo"]}}, tmp_path / "grid.png")
+    assert out.is_file()
