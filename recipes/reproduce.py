@@ -219,7 +219,7 @@ def run_experiments(budget: str, only: list[str], root: pathlib.Path, out: pathl
                     args = argparse.Namespace(envs=[env], agents=[agent], seeds=[seed],
                                               total_frames=exp.frames_for(env, budget, agent), root=str(root / name),
                                               results=str(out / name), jobs=jobs, overrides=overrides)
-                    todo += study._commands(args)
+                    todo += study.grid_commands(args)
     code = study.run_commands(todo, jobs, tag="reproduce")
     if code:
         print(f"reproduce: a run failed (exit code {code}); its study.log says why", file=sys.stderr)

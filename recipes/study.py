@@ -47,7 +47,7 @@ def _run_dir(root: pathlib.Path, agent: str, env: str, seed: int) -> pathlib.Pat
     return root / f"{agent}_{env.replace('/', '-').replace(':', '-')}_s{seed}"
 
 
-def _commands(args) -> list[tuple[pathlib.Path, list[str]]]:
+def grid_commands(args) -> list[tuple[pathlib.Path, list[str]]]:
     """The train.py command of every run still to do, in grid order (env, seed, agent)."""
     root = pathlib.Path(args.root)
     todo = []
@@ -57,7 +57,7 @@ def _commands(args) -> list[tuple[pathlib.Path, list[str]]]:
             for agent in args.agents:
                 run_dir = _run_dir(root, agent, env, seed)
                 # done here, or done in an earlier session and its files committed by `report`
-                committed = pathlib.Path(args.results) / run_dir.name if getattr(args, "results", None) else None
+                committed = pathlib.Path(args.results) / run_dir.name if args.results else None
                 if _finished(run_dir, args.total_frames) or (committed and _finished(committed, args.total_frames)):
                     print(f"[study] done already: {run_dir}", flush=True)
                     continue
@@ -104,9 +104,7 @@ def run_commands(todo: list[tuple[pathlib.Path, list[str]]], jobs: int, tag: str
 
 def run(args) -> int:
     """Run the grid, ``args.jobs`` train.py processes at a time (each with cores/jobs threads)."""
-    if args.jobs < 1:
-        raise SystemExit(f"--jobs must be at least 1, got {args.jobs}")
-    return run_commands(_commands(args), args.jobs)
+    return run_commands(grid_commands(args), args.jobs)
 
 
 def report(args) -> int:
@@ -202,8 +200,10 @@ def report(args) -> int:
         for d in dirs:
             grid_runs[env][json.loads((d / "summary.json").read_text())["agent"]].append(d)
     # the PPO-epoch axis: the iteration of a PPO agent's run (DTQN's iterations are collection rounds)
-    per_iteration = {env: int(c["num_envs"]) * int(c["rollout_len"])
-                     for (env, agent), c in sorted(configs.items(), reverse=True) if agent != "dtqn"}
+    per_iteration: dict[str, int] = {}
+    for (env, agent), c in sorted(configs.items()):
+        if agent != "dtqn":
+            per_iteration.setdefault(env, int(c["num_envs"]) * int(c["rollout_len"]))
     frames = ", ".join(sorted({f"{min(r['frames'] for r in runs) // 1000}k" for runs in finals.values()}))
     plot_task_grid(grid_runs, out / "figure.png", title=f"{out.name}: {frames} frames per run",
                    frames_per_iteration=per_iteration)
