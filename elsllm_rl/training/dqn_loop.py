@@ -68,7 +68,7 @@ def replay_state(buffer: ReplayBuffer) -> dict:
 
     About 320 bytes a step on MiniGrid's symbolic view (100 MB at 300k steps)."""
     n = len(buffer)
-    data = buffer.storage[:n].clone() if n else None
+    data = buffer.storage[:n].clone() if n else None  # a copy: a saved view would save the whole capacity
     next_id = int(data.get(("collector", "traj_ids")).max()) + 1 if n else 0
     return {"data": data, "writer": buffer.writer.state_dict(), "next_traj_id": next_id}
 
@@ -142,7 +142,7 @@ def train_dtqn(cfg: dict) -> dict:
     frames that follow the 50k random steps, one update per environment step, gradient clip 1.0.
     Targets are Double Q-learning's (``dtqn_double_q=true``): with the plain
     ``max_a Q_target`` the sparse-reward MiniGrid runs of ``docs/results`` overestimated
-    every value and never learned. The replay buffer is not checkpointed: a resumed run
+    every value and never learned.
     The replay buffer is checkpointed with the run (its filled steps, about 100 MB at 300k
     MiniGrid steps), so a resumed run samples from everything it had collected; a checkpoint
     written before the buffer was kept resumes with an empty one, refilled without a second
