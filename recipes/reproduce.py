@@ -117,6 +117,10 @@ EXPERIMENTS = {
     ),
 }
 DERIVED = {"table1": "fig6", "table2": "fig6"}  # tables read the runs of a figure
+#: the seed's Table 1: DTQN's final return, mean and std over its seeds
+SEED_TABLE1 = {"DoorKey-5x5": (0.94, 0.0), "DoorKey-6x6": (0.31, 0.29), "Dynamic-Obstacles-Random-6x6": (0.94, 0.0),
+               "FourRooms": (0.09, 0.02), "KeyCorridorS3R1": (0.0, 0.0), "RedBlueDoors-6x6": (0.0, 0.0),
+               "Unlock": (0.64, 0.3)}
 TABLE2_AGENTS = ["ppo", "lstm_ppo", "helm", "elsllm"]
 SEED_TABLE2 = {"ppo": 0.0207, "lstm_ppo": 0.1686, "helm": 0.0098, "elsllm": 0.0004}
 
@@ -291,6 +295,48 @@ def _all_ahead(got: list[str]) -> str:
     return "does not hold" if "behind" in got else "inconclusive at this budget"
 
 
+def _against_seed(mean: float, low: float, high: float, seed: float, lower_is_better: bool = False) -> str:
+    """Where this project's number stands against the seed's: its 95% interval above, below
+    or around the seed's mean (the seed's own spread is not used: it gives no intervals)."""
+    if math.isnan(mean):
+        return "no episode ended"
+    side = "above" if low > seed else "below" if high < seed else "level"
+    if side != "level":
+        better = (side == "below") == lower_is_better
+        side += " (better)" if better else " (worse)"
+    return side
+
+
+def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
+    """Table 1's claim, DTQN's numbers here beside the seed's, and the verdict."""
+    from elsllm_rl.evaluation.statistics import bootstrap_ci
+
+    rows = ["| task | DTQN here: mean [95% CI] | seeds | the seed's mean ± std | here against the seed |",
+            "| --- | --- | --- | --- | --- |"]
+    means = {}
+    for env in envs:
+        seed_mean, seed_std = SEED_TABLE1[env]
+        values = [x for x in finals.get((env, "dtqn"), []) if x == x]
+        if (env, "dtqn") not in finals:
+            rows.append(f"| {env} | not run | 0 | {seed_mean:.2f} ± {seed_std:.2f} | - |")
+            continue
+        mean, low, high = bootstrap_ci(values) if values else (math.nan,) * 3
+        means[env] = mean
+        rows.append(f"| {env} | {mean:.3f} [{low:.3f}, {high:.3f}] | {len(finals[(env, 'dtqn')])} | "
+                    f"{seed_mean:.2f} ± {seed_std:.2f} | {_against_seed(mean, low, high, seed_mean)} |")
+    long_run = [e for e in envs if e in LONG_TASKS and e in means]
+    long_all = [e for e in envs if e in LONG_TASKS]
+    verdict = ("inconclusive at this budget (not run)" if not long_run else
+               "does not hold" if any(means[e] >= 0.9 for e in long_run) else
+               "holds" if len(long_run) == len(long_all) else
+               f"inconclusive at this budget ({len(long_run)} of {len(long_all)} of those tasks run)")
+    return ("Table 1: DTQN on the seven MiniGrid tasks",
+            ("DTQN (its paper's hyperparameters) does not fully converge on FourRooms, RedBlueDoors-6x6 and Unlock "
+             "within the budget (here: a final return below 0.9). The seed's Table 1: DK5 0.94 ± 0, DK6 0.31 ± 0.29, "
+             "DOR 0.94 ± 0, FR 0.09 ± 0.02, KC 0 ± 0, RBD 0 ± 0, Unlock 0.64 ± 0.3."),
+            verdict, rows)
+
+
 def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.Path | None = None) -> pathlib.Path:
     """REPORT.md (at ``path``, default ``out/REPORT.md``): a verdict per claim of the seed,
     from the runs reported under ``out``."""
@@ -352,18 +398,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "inconclusive at this budget" if not got else
             "holds" if "ahead" in got and "behind" in got else "does not hold" if len(got) == len(envs) and
             len(set(got)) == 1 and got[0] != "level" else "inconclusive at this budget", rows_l)
-        dtqn = [(e, statistics.mean([x for x in finals[(e, "dtqn")] if x == x] or [math.nan]))
-                for e in envs if (e, "dtqn") in finals]
-        lines += _verdict_lines(
-            "Table 1: DTQN on the seven MiniGrid tasks",
-            "DTQN (its paper's hyperparameters) does not fully converge on FourRooms, RedBlueDoors-6x6 and Unlock "
-            "within the budget. (The seed's Table 1 values are not legible in the copy of the seed this project "
-            "has, so its numbers cannot be set beside these.)",
-            "inconclusive at this budget (not run)" if not dtqn else
-            "holds" if all(not r >= 0.9 for e, r in dtqn if e in LONG_TASKS) and any(e in LONG_TASKS for e, _ in dtqn)
-            else "does not hold",
-            ["| task | DTQN final return (mean over seeds) |", "| --- | --- |",
-             *[f"| {e} | {r:.3f} |" for e, r in dtqn]])
+        lines += _verdict_lines(*_table1(finals, envs))
     if "fig5" in only:
         finals = section("fig5")
         rows, v = _pairwise(finals, ["RandomMaze"], "elsllm", ["ppo", "lstm_ppo"])
@@ -401,11 +436,14 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     if "table2" in only:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}
-        rows = ["| agent | value MSE here [95% CI] | states | the seed's MSE |", "| --- | --- | --- | --- |"]
+        rows = ["| agent | value MSE here [95% CI] | states | the seed's MSE | here against the seed |",
+                "| --- | --- | --- | --- | --- |"]
         for a in TABLE2_AGENTS:
             r = table.get(a)
             rows.append(f"| {a} | " + (f"{r['mse']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {r['states']}"
-                                       if r else "not run | -") + f" | {SEED_TABLE2[a]} |")
+                                       if r else "not run | -") + f" | {SEED_TABLE2[a]} | "
+                        + (_against_seed(r["mse"], r["low"], r["high"], SEED_TABLE2[a], lower_is_better=True)
+                           if r else "-") + " |")
         order_here = sorted(table, key=lambda a: table[a]["mse"])
         order_seed = sorted(SEED_TABLE2, key=SEED_TABLE2.get)
         lines += _verdict_lines(

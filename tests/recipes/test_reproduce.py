@@ -28,6 +28,22 @@ def test_compare_says_ahead_behind_level_and_why_not():
     assert compare([float("nan")], [0.4])[0] == "no episode ended"
 
 
+def test_table1_sets_dtqn_beside_the_seeds_numbers_and_needs_the_three_long_tasks():
+    reproduce = _module()
+    assert reproduce._against_seed(0.5, 0.4, 0.6, 0.94) == "below (worse)"
+    assert reproduce._against_seed(0.01, 0.005, 0.02, 0.0207, lower_is_better=True) == "below (better)"
+    assert reproduce._against_seed(0.3, 0.1, 0.5, 0.31) == "level"
+    envs = reproduce.MINIGRID
+    finals = {("DoorKey-5x5", "dtqn"): [0.95, 0.96, 0.97], ("Unlock", "dtqn"): [0.1, 0.2, 0.3]}
+    title, _, verdict, rows = reproduce._table1(finals, envs)
+    assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
+    assert "| DoorKey-5x5 | 0.960 [0.950, 0.970] | 3 | 0.94 ± 0.00 | above (better) |" in rows
+    finals.update({("FourRooms", "dtqn"): [0.0] * 3, ("RedBlueDoors-6x6", "dtqn"): [0.0] * 3})
+    assert reproduce._table1(finals, envs)[2] == "holds"
+    finals[("FourRooms", "dtqn")] = [0.95] * 3
+    assert reproduce._table1(finals, envs)[2] == "does not hold"
+
+
 def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     reproduce = _module()
     runs = reproduce.plan("cpu", ["fig5", "fig6", "fig7", "fig8", "table1", "table2"])
