@@ -196,3 +196,16 @@ def test_the_replay_buffer_is_checkpointed_and_restored_with_fresh_trajectory_id
     assert load_replay(buffer, again) == again["next_traj_id"]
     assert len(buffer) == 80 and buffer.writer.state_dict()["_cursor"] == 80
     assert (replay_state(buffer)["data"] == again["data"]).all()
+
+
+def test_the_checkpoint_bench_runs_small_and_writes_nothing():
+    """bench/dtqn_checkpoint.py (its table is in docs/benchmarks.md) with --no-doc."""
+    import pathlib
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    res = subprocess.run([sys.executable, "bench/dtqn_checkpoint.py", "--steps", "500", "--repeats", "1", "--no-doc"],
+                         cwd=root, capture_output=True, text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "| 500 | 0 |" in res.stdout
