@@ -295,6 +295,15 @@ def _all_ahead(got: list[str]) -> str:
     return "does not hold" if "behind" in got else "inconclusive at this budget"
 
 
+def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
+                 decisive: list[str] | None = None) -> list[str]:
+    """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
+    verdict over the ``decisive`` tasks (all of ``envs`` by default)."""
+    rows, v = _pairwise(finals, envs, "elsllm", others)
+    got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
+    return _verdict_lines(title, claim, _all_ahead(got), rows)
+
+
 def _against_seed(mean: float, low: float, high: float, seed: float, lower_is_better: bool = False) -> str:
     """Where this project's number stands against the seed's: its 95% interval above, below
     or around the seed's mean (the seed's own spread is not used: it gives no intervals)."""
@@ -400,33 +409,24 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             len(set(got)) == 1 and got[0] != "level" else "inconclusive at this budget", rows_l)
         lines += _verdict_lines(*_table1(finals, envs))
     if "fig5" in only:
-        finals = section("fig5")
-        rows, v = _pairwise(finals, ["RandomMaze"], "elsllm", ["ppo", "lstm_ppo"])
-        got = list(v.get("RandomMaze", {}).values())
-        lines += _verdict_lines(
+        lines += _ahead_claim(
+            section("fig5"), ["RandomMaze"], ["ppo", "lstm_ppo"],
             "Figure 5: ELSLLM ahead of PPO and LSTM-PPO on RandomMaze",
-            "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.",
-            _all_ahead(got), rows)
+            "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.")
     if "fig7" in only:
-        finals = section("fig7")
         envs = EXPERIMENTS["fig7"].envs[budget]
-        rows, v = _pairwise(finals, envs, "elsllm", ["ppo", "lstm_ppo", "helm"])
-        key = [e for e in envs if e in ("procgen:dodgeball", "procgen:miner")]
-        got = [x for e in key for x in v[e].values()]
-        lines += _verdict_lines(
+        lines += _ahead_claim(
+            section("fig7"), envs, ["ppo", "lstm_ppo", "helm"],
             "Figure 7: ELSLLM ahead on Dodgeball and Miner; every method fails on Caveflyer",
             "On the Dodgeball and Miner tasks, ELSLLM exhibits clear advantages ... All four methods fail ... in "
             "the Caveflyer task.",
-            _all_ahead(got), rows)
+            decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")])
     if "fig8" in only:
-        finals = section("fig8")
-        rows, v = _pairwise(finals, ["Unlock"], "elsllm", ["elsllm_train_input", "elsllm_train_llm"])
-        got = list(v.get("Unlock", {}).values())
-        lines += _verdict_lines(
+        lines += _ahead_claim(
+            section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],
             "Figure 8: ELSLLM ahead of TrainInput and TrainLLM on Unlock",
             "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
-            "both ablations).",
-            _all_ahead(got), rows)
+            "both ablations).")
     if "fig6rgb" in only:
         finals = section("fig6rgb")
         rows, _ = _pairwise(finals, EXPERIMENTS["fig6rgb"].envs[budget], "elsllm", ["ppo", "helm"])

@@ -117,6 +117,7 @@ def report(args) -> int:
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     by_env: dict[str, list[pathlib.Path]] = defaultdict(list)
+    by_agent: dict[str, dict[str, list[pathlib.Path]]] = defaultdict(lambda: defaultdict(list))
     finals: dict[tuple[str, str], list[dict]] = defaultdict(list)
     configs: dict[tuple[str, str], dict] = {}  # the first run's config of each (env, agent)
     # the finished runs of ROOT join those committed in OUT by earlier reports (an earlier
@@ -131,6 +132,7 @@ def report(args) -> int:
         run_dir = summary_path.parent
         summary = json.loads(summary_path.read_text())
         by_env[summary["env"]].append(run_dir)
+        by_agent[summary["env"]][summary["agent"]].append(run_dir)
         summary["frames_to_threshold"] = frames_to_return(read_metrics(run_dir), args.threshold, summary["final_window"])
         finals[(summary["env"], summary["agent"])].append(summary)
         if (summary["env"], summary["agent"]) not in configs and (run_dir / "config.json").is_file():
@@ -195,10 +197,7 @@ def report(args) -> int:
                 p, lo, hi = probability_of_improvement(per_agent["elsllm"], per_agent[a])
                 lines.append(f"| {a} | {p:.2f} | [{lo:.2f}, {hi:.2f}] |")
             lines.append("")
-    grid_runs = {env: defaultdict(list) for env in envs}
-    for env, dirs in by_env.items():
-        for d in dirs:
-            grid_runs[env][json.loads((d / "summary.json").read_text())["agent"]].append(d)
+    grid_runs = {env: by_agent[env] for env in envs}
     # the PPO-epoch axis: the iteration of a PPO agent's run (DTQN's iterations are collection rounds)
     per_iteration: dict[str, int] = {}
     for (env, agent), c in sorted(configs.items()):
