@@ -70,15 +70,22 @@ def grid_commands(args) -> list[tuple[pathlib.Path, list[str]]]:
     return todo
 
 
+def _say(line: str) -> None:
+    """Prints one line in one write: print() writes the text and its newline apart, so the
+    pool's threads ran their lines together."""
+    sys.stdout.write(line + "\n")
+    sys.stdout.flush()
+
+
 def _train_one(item: tuple[pathlib.Path, list[str]], tag: str, to_log: bool) -> int:
     """Runs one train.py command (its output to the run's study.log when ``to_log``)."""
     run_dir, cmd = item
-    print(f"[{tag}] " + " ".join(cmd), flush=True)
+    _say(f"[{tag}] " + " ".join(cmd))
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / "study.log", "a") as log:
         out = {"stdout": log, "stderr": subprocess.STDOUT} if to_log else {}
         code = subprocess.call(cmd, cwd=ROOT, **out)
-    print(f"[{tag}] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}", flush=True)
+    _say(f"[{tag}] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {run_dir}")
     return code
 
 

@@ -149,3 +149,16 @@ def test_report_keeps_the_committed_runs_of_earlier_sessions_and_study_skips_the
     again = _py(*args)
     assert "done already" in again.stdout and "elsllm_Unlock_s0" in again.stdout
     assert "FAILED" in again.stdout and "elsllm_Unlock_s2" in again.stdout  # it tried seed 2 (bad key: fails fast)
+
+
+def test_the_pool_prints_whole_lines_when_runs_go_two_at_a_time(tmp_path, capfd):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("study_recipe", ROOT / "recipes" / "study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    todo = [(tmp_path / f"run{i}", [sys.executable, "-c", "pass"]) for i in range(8)]
+    assert study.run_commands(todo, jobs=2, tag="pool") == 0
+    lines = capfd.readouterr().out.splitlines()
+    assert len(lines) == 16 and all(line.startswith("[pool] ") and line.count("[pool]") == 1 for line in lines)
+    assert sorted(line for line in lines if "finished" in line) == sorted(f"[pool] finished: {d}" for d, _ in todo)
