@@ -1,6 +1,6 @@
 """Reproduce the seed's experiments and write docs/results/REPORT.md: one command.
 
-    .venv/bin/python recipes/reproduce.py --budget cpu --dry-run          # the plan: runs, frames, hours
+    .venv/bin/python recipes/reproduce.py --budget cpu --dry-run          # the plan: runs, frames, hours; what is done and left
     .venv/bin/python recipes/reproduce.py --budget cpu --jobs 2           # run (resumable) and report
     .venv/bin/python recipes/reproduce.py --budget cpu --report-only      # REPORT.md from the runs there
     .venv/bin/python recipes/reproduce.py --budget smoke --root /tmp/r --out /tmp/r/results   # CI: ~minutes
@@ -167,7 +167,11 @@ def plan(budget: str, only: list[str]) -> list[tuple[str, str, str, int, int]]:
     return runs
 
 
-def print_plan(budget: str, only: list[str], jobs: int) -> float:
+def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | None = None,
+               out: pathlib.Path | None = None) -> float:
+    """Prints the plan: runs, frames and estimated CPU-hours per (experiment, env, agent),
+    with how many of its seeds are finished in ROOT or committed under OUT; returns the
+    estimated hours of the runs still to do."""
     fps = measured_fps()
     default = min(fps.values()) if fps else 100.0
 
@@ -176,22 +180,32 @@ def print_plan(budget: str, only: list[str], jobs: int) -> float:
             return fps[(agent, family(env))]
         return PROCGEN_FALLBACK_FPS if family(env) == "procgen" else default
 
-    total_s = 0.0
+    def finished(exp: str, agent: str, env: str, seed: int, frames: int) -> bool:
+        return any(base is not None and study._finished(study._run_dir(base / exp, agent, env, seed), frames)
+                   for base in (root, out))
+
+    total_s = left_s = 0.0
     print(f"reproduce --budget {budget}: {', '.join(only)}")
-    print(f"{'experiment':<8} {'env':<30} {'agent':<20} {'seeds':>5} {'frames/run':>12} {'CPU-h':>7}")
+    print(f"{'experiment':<8} {'env':<30} {'agent':<20} {'seeds':>5} {'done':>4} {'frames/run':>12} {'CPU-h':>7}")
     grouped: dict[tuple, list] = {}
     for exp, env, agent, seed, frames in plan(budget, only):
         grouped.setdefault((exp, env, agent, frames), []).append(seed)
+    runs_left = 0
     for (exp, env, agent, frames), seeds in grouped.items():
+        done = sum(finished(exp, agent, env, seed, frames) for seed in seeds)
         hours = len(seeds) * frames / rate(agent, env) / 3600
         total_s += hours * 3600
-        print(f"{exp:<8} {env:<30} {agent:<20} {len(seeds):>5} {frames:>12,} {hours:>7.1f}")
+        left_s += (len(seeds) - done) * frames / rate(agent, env)
+        runs_left += len(seeds) - done
+        print(f"{exp:<8} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
     print(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
           f"machine (grid worlds: {rates}; Procgen: {PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); "
           f"about {hours / jobs:.1f} hours with --jobs {jobs}")
-    return hours
+    print(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
+          f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")
+    return left_s / 3600
 
 
 def tuned_agents() -> set[str]:
@@ -504,7 +518,7 @@ def main(argv: list[str]) -> int:
     root = pathlib.Path(args.root or ROOT / "runs" / f"reproduce_{args.budget}")
     out = pathlib.Path(args.out or (root / "results" if args.budget == "smoke" else ROOT / "docs" / "results"
                                     / f"reproduce_{args.budget}"))
-    print_plan(args.budget, only, args.jobs)
+    print_plan(args.budget, only, args.jobs, root, out)
     if args.dry_run:
         return 0
     if not args.report_only and (code := run_experiments(args.budget, only, root, out, args.jobs, args.overrides)):

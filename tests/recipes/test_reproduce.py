@@ -57,7 +57,23 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     assert paper[("fig7", "procgen:miner", "elsllm")] == 25_000_000
     out = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--dry-run"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120, check=True).stdout
-    assert "CPU-hours" in out and "total: 171 runs" in out
+    assert "CPU-hours" in out and "total: 171 runs" in out and "left: 171 runs not finished" in out
+
+
+def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
+    reproduce = _module()
+    for base, seed in ((tmp_path / "out", 0), (tmp_path / "runs", 1)):
+        run = base / "fig6" / f"ppo_DoorKey-5x5_s{seed}"
+        run.mkdir(parents=True)
+        (run / "summary.json").write_text('{"frames": 300032}')
+    short = tmp_path / "runs" / "fig6" / "ppo_DoorKey-5x5_s2"  # under way: not finished
+    short.mkdir()
+    (short / "summary.json").write_text('{"frames": 100000}')
+    left = reproduce.print_plan("cpu", ["fig6"], 2, tmp_path / "runs", tmp_path / "out")
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if "DoorKey-5x5" in line and " ppo " in line)
+    assert row.split()[3:5] == ["3", "2"] and "left: 103 runs not finished" in out
+    assert 0 < left < reproduce.print_plan("cpu", ["fig6"], 2)
     bad = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--only", "fig9"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120, check=False)
     assert bad.returncode == 2 and "unknown experiment(s) fig9" in bad.stderr
