@@ -77,6 +77,15 @@ def _say(line: str) -> None:
     sys.stdout.flush()
 
 
+def _cpu_time_line(what: str, seconds: dict[str, float]) -> str:
+    """One sentence: training hours per agent and in all (``training_seconds``: a paused
+    iteration counts at 5x its run's median)."""
+    return (f"{what} (their collection and update time, one torch thread each, two runs at a time on 2 cores; "
+            "an iteration over 5x its run's median, such as a pause, counts at 5x): "
+            + ", ".join(f"{a} {s / 3600:.1f} h" for a, s in seconds.items())
+            + f"; total {sum(seconds.values()) / 3600:.1f} CPU-hours.")
+
+
 def _train_one(item: tuple[pathlib.Path, list[str]], tag: str, to_log: bool) -> int:
     """Runs one train.py command (its output to the run's study.log when ``to_log``)."""
     run_dir, cmd = item
@@ -116,7 +125,7 @@ def run(args) -> int:
 
 def report(args) -> int:
     sys.path.insert(0, str(ROOT))
-    from elsllm_rl.evaluation import frames_to_return, plot_runs, read_metrics
+    from elsllm_rl.evaluation import frames_to_return, plot_runs, read_metrics, training_seconds
     from elsllm_rl.evaluation.aggregate import iqm, probability_of_improvement, stratified_bootstrap_ci
     from elsllm_rl.evaluation.figures import plot_metric_panels, plot_task_grid
     from elsllm_rl.evaluation.statistics import bootstrap_ci
@@ -127,6 +136,7 @@ def report(args) -> int:
     by_agent: dict[str, dict[str, list[pathlib.Path]]] = defaultdict(lambda: defaultdict(list))
     finals: dict[tuple[str, str], list[dict]] = defaultdict(list)
     configs: dict[tuple[str, str], dict] = {}  # the first run's config of each (env, agent)
+    seconds: dict[str, float] = defaultdict(float)  # training time per agent
     # the finished runs of ROOT join those committed in OUT by earlier reports (an earlier
     # session's runs, whose run directories may be gone): the tables cover the folder
     for summary_path in sorted(root.glob("*/summary.json")):
@@ -140,7 +150,10 @@ def report(args) -> int:
         summary = json.loads(summary_path.read_text())
         by_env[summary["env"]].append(run_dir)
         by_agent[summary["env"]][summary["agent"]].append(run_dir)
-        summary["frames_to_threshold"] = frames_to_return(read_metrics(run_dir), args.threshold, summary["final_window"])
+        metrics = read_metrics(run_dir)
+        summary["frames_to_threshold"] = frames_to_return(metrics, args.threshold, summary["final_window"])
+        if "time_collect" in metrics or "time_update" in metrics:  # older metrics.csv files lack them
+            seconds[summary["agent"]] += training_seconds(metrics)
         finals[(summary["env"], summary["agent"])].append(summary)
         if (summary["env"], summary["agent"]) not in configs and (run_dir / "config.json").is_file():
             configs[(summary["env"], summary["agent"])] = json.loads((run_dir / "config.json").read_text())
@@ -213,7 +226,7 @@ def report(args) -> int:
     frames = ", ".join(sorted({f"{min(r['frames'] for r in runs) // 1000}k" for runs in finals.values()}))
     plot_task_grid(grid_runs, out / "figure.png", title=f"{out.name}: {frames} frames per run",
                    frames_per_iteration=per_iteration)
-    lines += ["![all tasks](figure.png)", ""]
+    lines += [_cpu_time_line("CPU time of these runs", seconds), "", "![all tasks](figure.png)", ""]
     if "RandomMaze" in grid_runs:  # the seed's Figure 5: reward as exp(R), episode length, success rate
         plot_metric_panels(grid_runs["RandomMaze"], out / "figure5_RandomMaze.png",
                            title=f"RandomMaze: {frames} frames per run (reward drawn as exp(R), as the seed does)",
@@ -301,7 +314,7 @@ def sweep_report(args) -> int:
     sys.path.insert(0, str(ROOT))
     import yaml
 
-    from elsllm_rl.evaluation import read_metrics, return_auc
+    from elsllm_rl.evaluation import read_metrics, return_auc, training_seconds
 
     grid = load_grid(args.grid)
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
@@ -326,7 +339,7 @@ def sweep_report(args) -> int:
         final = json.loads(summary.read_text())["final_return"]
         table[(agent, name)][task].append(auc)
         finals[(agent, name)][task].append(final)
-        seconds[agent] += float(np.nansum(metrics["time_collect"]) + np.nansum(metrics["time_update"]))
+        seconds[agent] += training_seconds(metrics)
         rows_csv.append({"agent": agent, "config": name, "task": task, "seed": seed, "frames": frames,
                          "auc": f"{auc:.4f}", "final_return": f"{final:.4f}"})
         if run_dir != dest:
@@ -366,10 +379,7 @@ def sweep_report(args) -> int:
             mark = "**chosen**" if name == best else ""
             lines.append(f"| {agent} | {name} | " + " | ".join(cells) + f" | {mean} | " + " | ".join(fin)
                          + f" | {mark} |")
-    hours = {a: s / 3600 for a, s in seconds.items()}
-    lines += ["", "CPU time of the finished runs (their collection and update time, one torch thread each, two "
-              "runs at a time on 2 cores): " + ", ".join(f"{a} {h:.1f} h" for a, h in hours.items())
-              + f"; total {sum(hours.values()):.1f} CPU-hours."]
+    lines += ["", _cpu_time_line("CPU time of the finished runs", seconds)]
     if missing:
         lines += ["", f"Not finished yet ({len(missing)} runs): agents without a complete grid have no choice."]
     lines += ["", "![AUC per configuration](sweep.png)"]

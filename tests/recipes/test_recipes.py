@@ -107,8 +107,10 @@ def _fake_run(root: pathlib.Path, agent: str, env: str, seed: int, final: float)
     """A run directory as train.py leaves it (metrics rising to ``final``)."""
     d = root / f"{agent}_{env}_s{seed}"
     d.mkdir(parents=True)
-    rows = ["iteration,frames,episode_return,episode_length,success_rate,episodes"]
-    rows += [f"{i},{i * 2048},{final * i / 10:.4f},20,{final * i / 10:.4f},4" for i in range(1, 11)]
+    rows = ["iteration,frames,episode_return,episode_length,success_rate,episodes,time_collect,time_update"]
+    # 3 s an iteration; the fifth was paused for 15 minutes
+    rows += [f"{i},{i * 2048},{final * i / 10:.4f},20,{final * i / 10:.4f},4,{900 if i == 5 else 1},2"
+             for i in range(1, 11)]
     (d / "metrics.csv").write_text("\n".join(rows) + "\n")
     (d / "summary.json").write_text(json.dumps({
         "agent": agent, "env": env, "seed": seed, "frames": 20480, "final_return": final,
@@ -128,6 +130,8 @@ def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_impro
     assert "| Unlock | elsllm | 3 | 20480 | 0.910 ± 0.010 | 0.910 [0.900, 0.920] |" in table
     assert "| elsllm | 2 | 6 | 0.910 |" in table  # the IQM over both tasks' six runs
     assert "| ppo | 1.00 | [1.00, 1.00] |" in table  # every ELSLLM run beats every PPO run
+    # 12 runs of 9 x 3 s and one paused iteration counted at 5 x 3 s: 504 s (3.1 h with the pauses)
+    assert "CPU time of these runs" in table and "total 0.1 CPU-hours" in table
     assert (out / "figure.png").is_file()
 
 

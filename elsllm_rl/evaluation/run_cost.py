@@ -1,0 +1,49 @@
+"""What a run cost: its training time from ``metrics.csv``, with pauses left out."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["training_seconds"]
+
+
+def training_seconds(metrics: dict[str, np.ndarray], stall_factor: float = 5.0) -> float:
+    """A run's collection and update time, each iteration counted at most ``stall_factor``
+    times the run's median iteration.
+
+    A run stopped mid-iteration (SIGSTOP while a check needs the cores, a suspended
+    laptop) logs that iteration's wall time, pause included, in ``time_collect`` or
+    ``time_update``; summed as they are, a 15-minute pause adds 15 minutes to a run of an
+    hour. The cap leaves the run's ordinary iterations as they are (DTQN's fast prefill
+    ones are below the median, not above) and counts a stalled one as a slow iteration.
+
+    Args:
+        metrics: columns of a ``metrics.csv`` (:func:`~elsllm_rl.evaluation.read_metrics`),
+            with ``time_collect`` and ``time_update`` in seconds (empty cells count 0).
+        stall_factor: an iteration's most seconds, in medians of the run's iterations.
+
+    Returns:
+        Seconds of training time.
+
+    Raises:
+        ValueError: ``stall_factor`` below 1, or no timing columns.
+
+    Examples:
+        >>> import numpy as np
+        >>> m = {"time_collect": np.array([1.0, 1.0, 900.0, 1.0]),   # one iteration paused 15 min
+        ...      "time_update": np.array([2.0, 2.0, 2.0, np.nan])}
+        >>> training_seconds(m)  # 3 + 3 + 15 (5 x the median 3) + 1
+        22.0
+        >>> training_seconds(m, stall_factor=1000.0)
+        909.0
+    """
+    if stall_factor < 1:
+        raise ValueError(f"stall_factor must be at least 1, got {stall_factor}")
+    if "time_collect" not in metrics and "time_update" not in metrics:
+        raise ValueError("metrics have neither time_collect nor time_update: not a training run's metrics.csv")
+    columns = [np.nan_to_num(np.asarray(metrics[k], dtype=float)) for k in ("time_collect", "time_update")
+               if k in metrics]
+    per_iteration = np.sum(columns, axis=0)
+    if per_iteration.size == 0:
+        return 0.0
+    cap = stall_factor * float(np.median(per_iteration))
+    return float(np.minimum(per_iteration, cap).sum())
