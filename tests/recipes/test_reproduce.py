@@ -57,7 +57,7 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     assert paper[("fig7", "procgen:miner", "elsllm")] == 25_000_000
     out = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--dry-run"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120, check=True).stdout
-    assert "CPU-hours" in out and "total: 171 runs" in out and "left: 171 runs not finished" in out
+    assert "CPU-hours" in out and "total: 171 runs" in out and " runs not finished" in out  # less the committed ones
 
 
 def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
