@@ -78,10 +78,12 @@ def _say(line: str) -> None:
 
 
 def _cpu_time_line(what: str, seconds: dict[str, float]) -> str:
-    """One sentence: training hours per agent and in all (``training_seconds``: a paused
-    iteration counts at 5x its run's median)."""
+    """One sentence: training hours per agent and in all (``training_seconds``)."""
+    from elsllm_rl.evaluation.run_cost import STALL_FACTOR
+
+    k = f"{STALL_FACTOR:g}x"
     return (f"{what} (their collection and update time, one torch thread each, two runs at a time on 2 cores; "
-            "an iteration over 5x its run's median, such as a pause, counts at 5x): "
+            f"an iteration over {k} its run's median, such as a pause, counts at {k}): "
             + ", ".join(f"{a} {s / 3600:.1f} h" for a, s in seconds.items())
             + f"; total {sum(seconds.values()) / 3600:.1f} CPU-hours.")
 

@@ -3,10 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["training_seconds"]
+__all__ = ["STALL_FACTOR", "training_seconds"]
+
+#: an iteration's most seconds, in medians of its run's iterations (a pause counts as this)
+STALL_FACTOR = 5.0
 
 
-def training_seconds(metrics: dict[str, np.ndarray], stall_factor: float = 5.0) -> float:
+def training_seconds(metrics: dict[str, np.ndarray], stall_factor: float = STALL_FACTOR) -> float:
     """A run's collection and update time, each iteration counted at most ``stall_factor``
     times the run's median iteration.
 
