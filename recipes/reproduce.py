@@ -255,9 +255,18 @@ def _finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
     return out
 
 
-def compare(a: list[float], b: list[float], seed: int = 0) -> tuple[str, float, float, float]:
-    """``a`` against ``b`` (final returns over seeds): ahead, behind or level by the 95%
-    bootstrap interval of the difference of the means; and (difference, low, high)."""
+#: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's
+#: 0-1 return (1 - 0.9 steps / max_steps) about 3 steps of episode length, which is what
+#: separates agents that all solve a task; a bootstrap over 3 seeds is narrow, and without
+#: a floor it calls such ceiling differences "ahead"
+PRACTICAL_MARGIN = 0.01
+
+
+def compare(a: list[float], b: list[float], seed: int = 0,
+            margin: float = PRACTICAL_MARGIN) -> tuple[str, float, float, float]:
+    """``a`` against ``b`` (final returns over seeds): ahead or behind when the 95% bootstrap
+    interval of the difference of the means excludes 0 and the difference is at least
+    ``margin``, level otherwise; and (difference, low, high)."""
     import numpy as np
 
     a, b = [x for x in a if x == x], [x for x in b if x == x]
@@ -271,7 +280,7 @@ def compare(a: list[float], b: list[float], seed: int = 0) -> tuple[str, float, 
     boots = [rng.choice(xa, len(xa)).mean() - rng.choice(xb, len(xb)).mean() for _ in range(2000)]
     low, high = np.percentile(boots, [2.5, 97.5])
     diff = float(xa.mean() - xb.mean())
-    verdict = "ahead" if low > 0 else "behind" if high < 0 else "level"
+    verdict = "ahead" if low > 0 and diff >= margin else "behind" if high < 0 and diff <= -margin else "level"
     return verdict, diff, float(low), float(high)
 
 
@@ -369,7 +378,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
              f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
              "*holds*, *does not hold* or *inconclusive at this budget*; pairwise comparisons are of the final "
              "return (mean over the episodes of each run's last 20,480 frames), with the 95% bootstrap interval "
-             "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0, *level* when not.", ""]
+             "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0 and the difference is at "
+             f"least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid episode), *level* when not.", ""]
     lines += ["| experiment | frames per run here | the seed's | seeds | results |", "| --- | --- | --- | --- | --- |"]
     for name, exp in EXPERIMENTS.items():
         paper = {e: exp.frames_for(e, "paper") for e in exp.envs["paper"]}

@@ -24,6 +24,9 @@ def test_compare_says_ahead_behind_level_and_why_not():
     assert compare([0.9, 0.92, 0.91], [0.1, 0.12, 0.11])[0] == "ahead"
     assert compare([0.1, 0.12, 0.11], [0.9, 0.92, 0.91])[0] == "behind"
     assert compare([0.1, 0.9, 0.5], [0.2, 0.8, 0.5])[0] == "level"
+    # a difference the interval resolves but below the practical margin: ceiling runs that differ by a step
+    assert compare([0.963, 0.962, 0.964], [0.955, 0.956, 0.954])[0] == "level"
+    assert compare([0.963, 0.962, 0.964], [0.955, 0.956, 0.954], margin=0.001)[0] == "ahead"
     assert compare([0.5], [0.4])[0] == "too few seeds"
     assert compare([float("nan")], [0.4])[0] == "no episode ended"
 
