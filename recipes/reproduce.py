@@ -258,7 +258,8 @@ def _finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
 #: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's
 #: 0-1 return (1 - 0.9 steps / max_steps) about 3 steps of episode length, which is what
 #: separates agents that all solve a task; a bootstrap over 3 seeds is narrow, and without
-#: a floor it calls such ceiling differences "ahead"
+#: a floor it calls such ceiling differences "ahead". One margin for every experiment: on
+#: Procgen's 0-10 returns it is negligible, so those comparisons rest on the interval alone
 PRACTICAL_MARGIN = 0.01
 
 
