@@ -261,6 +261,10 @@ def _finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
 #: a floor it calls such ceiling differences "ahead". One margin for every experiment: on
 #: Procgen's 0-10 returns it is negligible, so those comparisons rest on the interval alone
 PRACTICAL_MARGIN = 0.01
+#: the fewest seeds per agent a comparison (or Table 1's interval) is read from
+MIN_SEEDS = 2
+#: the verdicts of `compare` that decide a comparison; "too few seeds" and "no episode ended" do not
+DECIDED = ("ahead", "behind", "level")
 
 
 def compare(a: list[float], b: list[float], seed: int = 0,
@@ -273,7 +277,7 @@ def compare(a: list[float], b: list[float], seed: int = 0,
     a, b = [x for x in a if x == x], [x for x in b if x == x]
     if not a or not b:
         return "no episode ended", math.nan, math.nan, math.nan
-    if len(a) < 2 or len(b) < 2:
+    if len(a) < MIN_SEEDS or len(b) < MIN_SEEDS:
         diff = (statistics.mean(a) - statistics.mean(b)) if a and b else math.nan
         return "too few seeds", diff, math.nan, math.nan
     rng = np.random.default_rng(seed)
@@ -354,9 +358,12 @@ def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
             rows.append(f"| {env} | not run | 0 | {seed_mean:.2f} ± {seed_std:.2f} | - |")
             continue
         mean, low, high = bootstrap_ci(values) if values else (math.nan,) * 3
-        means[env] = mean
+        if len(values) >= MIN_SEEDS:
+            means[env] = mean
+        against = _against_seed(mean, low, high, seed_mean) if len(values) >= MIN_SEEDS or not values \
+            else "too few seeds"
         rows.append(f"| {env} | {mean:.3f} [{low:.3f}, {high:.3f}] | {len(finals[(env, 'dtqn')])} | "
-                    f"{seed_mean:.2f} ± {seed_std:.2f} | {_against_seed(mean, low, high, seed_mean)} |")
+                    f"{seed_mean:.2f} ± {seed_std:.2f} | {against} |")
     long_run = [e for e in envs if e in LONG_TASKS and e in means]
     long_all = [e for e in envs if e in LONG_TASKS]
     verdict = ("inconclusive at this budget (not run)" if not long_run else
@@ -399,12 +406,12 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         envs = EXPERIMENTS["fig6"].envs[budget]
         base = ["ppo", "lstm_ppo", "dtqn", "helm"]
         rows, v = _pairwise(finals, envs, "elsllm", base)
-        ran = [e for e in envs if all(v[e][o] != "not run" for o in base)]
+        ran = [e for e in envs if all(v[e][o] in DECIDED for o in base)]
         behind = [e for e in ran if any(v[e][o] == "behind" for o in base)]
         decided = [e for e in ran if all(v[e][o] in ("ahead", "level") for o in base)]
         partial = f" ({len(ran)} of {len(envs)} tasks run)" if len(ran) < len(envs) else ""
         some = any(v[e][o] != "not run" for e in envs for o in base)
-        verdict = ("inconclusive at this budget (" + ("no task has every baseline's runs yet" if some else "not run")
+        verdict = ("inconclusive at this budget (" + ("no task has enough seeds of every agent yet" if some else "not run")
                    + ")" if not ran else "does not hold" if behind
                    else "holds" if len(decided) == len(envs) else "inconclusive at this budget" + partial)
         lines += _verdict_lines(
@@ -412,7 +419,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "ELSLLM consistently achieves either the best results or on par with the strongest baseline.",
             verdict, [*rows, "", f"Behind some baseline on: {', '.join(behind) or 'none'}."])
         with_helm = [e for e in envs if v[e]["helm"] != "not run"]
-        helm_v = [v[e]["helm"] for e in with_helm]
+        helm_v = [v[e]["helm"] for e in with_helm if v[e]["helm"] in DECIDED]
         lines += _verdict_lines(
             "Figure 6: HELM significantly inferior to ELSLLM", "HELM ... remains significantly inferior to ELSLLM.",
             "inconclusive at this budget (not run)" if not helm_v else
@@ -424,7 +431,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             ["ELSLLM vs HELM per task: " + ", ".join(e + " " + v[e]["helm"] for e in with_helm) + "."
              if with_helm else "ELSLLM vs HELM per task: not run."])
         rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"])
-        got = [vl[e]["ppo"] for e in envs if vl[e]["ppo"] in ("ahead", "behind", "level")]  # decided comparisons
+        got = [vl[e]["ppo"] for e in envs if vl[e]["ppo"] in DECIDED]
         lines += _verdict_lines(
             "Figure 6: LSTM-PPO mixed against memory-free PPO",
             "LSTM-PPO exhibits mixed performance compared to memory-free PPO: outperforming on certain tasks while "

@@ -41,6 +41,11 @@ def test_table1_sets_dtqn_beside_the_seeds_numbers_and_needs_the_three_long_task
     title, _, verdict, rows = reproduce._table1(finals, envs)
     assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
     assert "| DoorKey-5x5 | 0.960 [0.950, 0.970] | 3 | 0.94 ± 0.00 | above (better) |" in rows
+    # one seed is no interval: it is shown, read as too few seeds, and does not count as run
+    one = {**finals, ("FourRooms", "dtqn"): [0.0]}
+    _, _, verdict, rows = reproduce._table1(one, envs)
+    assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
+    assert "| FourRooms | 0.000 [0.000, 0.000] | 1 | 0.09 ± 0.02 | too few seeds |" in rows
     finals.update({("FourRooms", "dtqn"): [0.0] * 3, ("RedBlueDoors-6x6", "dtqn"): [0.0] * 3})
     assert reproduce._table1(finals, envs)[2] == "holds"
     finals[("FourRooms", "dtqn")] = [0.95] * 3
