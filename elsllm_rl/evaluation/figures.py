@@ -52,19 +52,26 @@ def _curves(ax, dirs: Sequence[str | pathlib.Path], key: str, colour: str, label
         ax.fill_between(grid, band[:, 0], band[:, 1], color=colour, alpha=0.2, lw=0)
 
 
-def _bars(ax, finals: Mapping[str, Sequence[float]], colours: Mapping[str, str], ylabel: str) -> None:
-    """Bars of each agent's mean over seeds, with 95% bootstrap whiskers."""
-    names, means, errs = [], [], []
+def _bars(ax, finals: Mapping[str, Sequence[float]], colours: Mapping[str, str], ylabel: str) -> list[str]:
+    """Bars of each agent's mean over seeds, with 95% bootstrap whiskers.
+
+    An agent with one seed gets no whisker (a one-value bootstrap is a point, not an
+    interval) and its tick label says ``(1 seed)``. Returns the tick labels.
+    """
+    names, labels, means, errs = [], [], [], []
     for agent, values in finals.items():
-        mean, low, high = bootstrap_ci([v for v in values if not np.isnan(v)])
+        kept = [v for v in values if not np.isnan(v)]
+        mean, low, high = bootstrap_ci(kept)
         names.append(agent)
+        labels.append({0: f"{agent} (no value)", 1: f"{agent} (1 seed)"}.get(len(kept), agent))
         means.append(mean)
-        errs.append((mean - low, high - mean))
+        errs.append((mean - low, high - mean) if len(kept) > 1 else (np.nan, np.nan))
     x = np.arange(len(names))
     ax.bar(x, means, color=[colours[a] for a in names], yerr=np.array(errs).T if errs else None, capsize=3)
-    ax.set_xticks(x, names, rotation=45, ha="right", fontsize=7)
+    ax.set_xticks(x, labels, rotation=45, ha="right", fontsize=7)
     ax.set_ylabel(ylabel, fontsize=8)
     ax.tick_params(labelsize=7)
+    return labels
 
 
 def _epoch_axis(ax, frames_per_iteration: int) -> None:

@@ -5,7 +5,12 @@ import pathlib
 
 import numpy as np
 
-from elsllm_rl.evaluation.figures import metric_curve, plot_metric_panels, plot_task_grid
+from elsllm_rl.evaluation.figures import (
+    _bars,
+    metric_curve,
+    plot_metric_panels,
+    plot_task_grid,
+)
 
 
 def _run(root: pathlib.Path, name: str, returns: list[float]) -> pathlib.Path:
@@ -34,3 +39,20 @@ def test_figure5_panels_and_the_task_grid_are_written(tmp_path):
     assert out.is_file() and out.stat().st_size > 10_000
     out = plot_task_grid({"RandomMaze": runs, "Unlock": {"ppo": runs["ppo"]}}, tmp_path / "grid.png")
     assert out.is_file()
+
+
+def test_bars_mark_an_agent_with_one_seed_and_draw_it_no_whisker():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    labels = _bars(ax, {"ppo": [0.2, 0.4, 0.3], "elsllm": [0.5], "dtqn": [float("nan")]},
+                   {"ppo": "C0", "elsllm": "C1", "dtqn": "C2"}, "final return")
+    assert labels == ["ppo", "elsllm (1 seed)", "dtqn (no value)"]
+    bars = next(c for c in ax.containers if isinstance(c, matplotlib.container.BarContainer))
+    whiskers = bars.errorbar.lines[2][0].get_segments()
+    assert whiskers[0][0][1] < 0.3 < whiskers[0][1][1]       # ppo: an interval around its mean
+    assert all(len(w) == 0 for w in whiskers[1:])             # one seed or none: no whisker
+    plt.close(fig)
