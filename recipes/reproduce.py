@@ -357,11 +357,11 @@ def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
         if (env, "dtqn") not in finals:
             rows.append(f"| {env} | not run | 0 | {seed_mean:.2f} ± {seed_std:.2f} | - |")
             continue
-        mean, low, high = bootstrap_ci(values) if values else (math.nan,) * 3
-        if len(values) >= MIN_SEEDS:
+        mean, low, high = bootstrap_ci(values)                      # NaNs when no value
+        enough = len(values) >= MIN_SEEDS
+        if enough:
             means[env] = mean
-        against = _against_seed(mean, low, high, seed_mean) if len(values) >= MIN_SEEDS or not values \
-            else "too few seeds"
+        against = _against_seed(mean, low, high, seed_mean) if enough or not values else "too few seeds"
         rows.append(f"| {env} | {mean:.3f} [{low:.3f}, {high:.3f}] | {len(finals[(env, 'dtqn')])} | "
                     f"{seed_mean:.2f} ± {seed_std:.2f} | {against} |")
     long_run = [e for e in envs if e in LONG_TASKS and e in means]
@@ -408,12 +408,12 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         rows, v = _pairwise(finals, envs, "elsllm", base)
         ran = [e for e in envs if all(v[e][o] in DECIDED for o in base)]
         behind = [e for e in ran if any(v[e][o] == "behind" for o in base)]
-        decided = [e for e in ran if all(v[e][o] in ("ahead", "level") for o in base)]
+        on_par = [e for e in ran if all(v[e][o] in ("ahead", "level") for o in base)]
         partial = f" ({len(ran)} of {len(envs)} tasks run)" if len(ran) < len(envs) else ""
         some = any(v[e][o] != "not run" for e in envs for o in base)
         verdict = ("inconclusive at this budget (" + ("no task has enough seeds of every agent yet" if some else "not run")
                    + ")" if not ran else "does not hold" if behind
-                   else "holds" if len(decided) == len(envs) else "inconclusive at this budget" + partial)
+                   else "holds" if len(on_par) == len(envs) else "inconclusive at this budget" + partial)
         lines += _verdict_lines(
             "Figure 6: ELSLLM best or on par with the strongest baseline on every MiniGrid task",
             "ELSLLM consistently achieves either the best results or on par with the strongest baseline.",

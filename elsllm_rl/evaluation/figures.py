@@ -58,11 +58,10 @@ def _bars(ax, finals: Mapping[str, Sequence[float]], colours: Mapping[str, str],
     An agent with one seed gets no whisker (a one-value bootstrap is a point, not an
     interval) and its tick label says ``(1 seed)``. Returns the tick labels.
     """
-    names, labels, means, errs = [], [], [], []
+    names, labels, means, errs = list(finals), [], [], []
     for agent, values in finals.items():
         kept = [v for v in values if not np.isnan(v)]
         mean, low, high = bootstrap_ci(kept)
-        names.append(agent)
         labels.append({0: f"{agent} (no value)", 1: f"{agent} (1 seed)"}.get(len(kept), agent))
         means.append(mean)
         errs.append((mean - low, high - mean) if len(kept) > 1 else (np.nan, np.nan))
