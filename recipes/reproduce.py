@@ -262,7 +262,7 @@ def _finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
 #: Procgen's 0-10 returns it is negligible, so those comparisons rest on the interval alone
 PRACTICAL_MARGIN = 0.01
 #: the fewest seeds per agent a comparison (or Table 1's interval) is read from
-MIN_SEEDS = 2
+MIN_SEEDS = 3
 #: the verdicts of `compare` that decide a comparison; "too few seeds" and "no episode ended" do not
 DECIDED = ("ahead", "behind", "level")
 

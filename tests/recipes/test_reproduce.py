@@ -28,6 +28,8 @@ def test_compare_says_ahead_behind_level_and_why_not():
     assert compare([0.963, 0.962, 0.964], [0.955, 0.956, 0.954])[0] == "level"
     assert compare([0.963, 0.962, 0.964], [0.955, 0.956, 0.954], margin=0.001)[0] == "ahead"
     assert compare([0.5], [0.4])[0] == "too few seeds"
+    # two seeds are an anecdote too: the rule is at least three
+    assert compare([0.9, 0.92], [0.1, 0.12])[0] == "too few seeds"
     assert compare([float("nan")], [0.4])[0] == "no episode ended"
 
 
