@@ -45,7 +45,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(ROOT))
 
-import study  # noqa: E402  (recipes/study.py: the resumable grid runner and its report)
+import study  # recipes/study.py: the resumable grid runner and its report
 
 MINIGRID = ["DoorKey-5x5", "DoorKey-6x6", "Dynamic-Obstacles-Random-6x6", "FourRooms", "KeyCorridorS3R1",
             "RedBlueDoors-6x6", "Unlock"]
@@ -274,7 +274,7 @@ def compare(a: list[float], b: list[float], seed: int = 0,
     ``margin``, level otherwise; and (difference, low, high)."""
     import numpy as np
 
-    a, b = [x for x in a if x == x], [x for x in b if x == x]
+    a, b = [x for x in a if not math.isnan(x)], [x for x in b if not math.isnan(x)]
     if not a or not b:
         return "no episode ended", math.nan, math.nan, math.nan
     if len(a) < MIN_SEEDS or len(b) < MIN_SEEDS:
@@ -306,10 +306,10 @@ def _pairwise(finals, envs, agent, others) -> tuple[list[str], dict[str, dict[st
                 continue
             v, d, lo, hi = compare(finals[(env, agent)], finals[(env, o)])
             verdicts.setdefault(env, {})[o] = v
-            if d != d:
+            if math.isnan(d):
                 cells.append(v)
             else:
-                cells.append(f"{v} ({d:+.3f}" + (f" [{lo:+.3f}, {hi:+.3f}])" if lo == lo else ")"))
+                cells.append(f"{v} ({d:+.3f}" + (f" [{lo:+.3f}, {hi:+.3f}])" if not math.isnan(lo) else ")"))
         rows.append(f"| {env} | " + " | ".join(cells) + " |")
     return rows, verdicts
 
@@ -353,7 +353,7 @@ def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
     means = {}
     for env in envs:
         seed_mean, seed_std = SEED_TABLE1[env]
-        values = [x for x in finals.get((env, "dtqn"), []) if x == x]
+        values = [x for x in finals.get((env, "dtqn"), []) if not math.isnan(x)]
         if (env, "dtqn") not in finals:
             rows.append(f"| {env} | not run | 0 | {seed_mean:.2f} ± {seed_std:.2f} | - |")
             continue
@@ -383,16 +383,17 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     path = path or out / "REPORT.md"
     prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
     lines = [f"# Reproducing the seed: verdicts at the `{budget}` budget", "",
-             f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
-             "*holds*, *does not hold* or *inconclusive at this budget*; pairwise comparisons are of the final "
-             "return (mean over the episodes of each run's last 20,480 frames), with the 95% bootstrap interval "
-             "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0 and the difference is at "
-             f"least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid episode), *level* when not.", ""]
+             (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
+              "*holds*, *does not hold* or *inconclusive at this budget*; pairwise comparisons are of the final "
+              "return (mean over the episodes of each run's last 20,480 frames), with the 95% bootstrap interval "
+              "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0 and the difference is "
+              f"at least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid episode), *level* when not."), ""]
     lines += ["| experiment | frames per run here | the seed's | seeds | results |", "| --- | --- | --- | --- | --- |"]
     for name, exp in EXPERIMENTS.items():
         paper = {e: exp.frames_for(e, "paper") for e in exp.envs["paper"]}
         here = {e: exp.frames_for(e, budget) for e in exp.envs[budget]}
-        fmt = lambda d: ", ".join(sorted({f"{v:,}" for v in d.values()}))  # noqa: E731
+        def fmt(d: dict[str, int]) -> str:
+            return ", ".join(sorted({f"{v:,}" for v in d.values()}))
         scaled = "; ".join(f"{a}: x{k:g}" for a, k in exp.scale.get(budget, {}).items())
         lines.append(f"| {exp.title} | {fmt(here)}{f' ({scaled})' if scaled else ''} | {fmt(paper)} | "
                      f"{len(seeds_for(budget))} | [{prefix}{name}/]({prefix}{name}/README.md) |")
@@ -484,8 +485,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "LSTM-PPO 0.1686).",
             "inconclusive at this budget (not run)" if len(table) < len(TABLE2_AGENTS) else
             "holds" if order_here[0] == "elsllm" else "does not hold",
-            [*rows, "", f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; the seed's: "
-             f"{', '.join(order_seed)}."])
+            [*rows, "", (f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; the seed's: "
+                         f"{', '.join(order_seed)}.")])
     path.write_text("\n".join(lines) + "\n")
     print(f"wrote {path}")
     return path

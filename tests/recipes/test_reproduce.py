@@ -40,7 +40,7 @@ def test_table1_sets_dtqn_beside_the_seeds_numbers_and_needs_the_three_long_task
     assert reproduce._against_seed(0.3, 0.1, 0.5, 0.31) == "level"
     envs = reproduce.MINIGRID
     finals = {("DoorKey-5x5", "dtqn"): [0.95, 0.96, 0.97], ("Unlock", "dtqn"): [0.1, 0.2, 0.3]}
-    title, _, verdict, rows = reproduce._table1(finals, envs)
+    _, _, verdict, rows = reproduce._table1(finals, envs)
     assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
     assert "| DoorKey-5x5 | 0.960 [0.950, 0.970] | 3 | 0.94 ± 0.00 | above (better) |" in rows
     # one seed is no interval: it is shown, read as too few seeds, and does not count as run
