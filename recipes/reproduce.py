@@ -134,8 +134,27 @@ def seeds_for(budget: str) -> list[int]:
 PROCGEN_FALLBACK_FPS = EPOCH / 60
 
 
-def family(env: str) -> str:
-    return "procgen" if env.startswith("procgen:") else "grid"
+#: frames/s on MiniGrid's RGB view (56x56, a CNN encoder) over the symbolic view (7x7x3),
+#: per agent: docs/benchmarks.md, "Training throughput", single process (bench/train_throughput.py).
+#: The dry run's clock for RGB runs until one of that agent is committed
+RGB_OVER_SYMBOLIC_FPS = {"ppo": 234 / 854, "elsllm": 145 / 327, "helm": 161 / 360, "lstm_ppo": 185 / 394,
+                         "elsllm_train_input": 35 / 56, "elsllm_train_llm": 33 / 42, "dtqn": 1 / 6}
+
+
+def family(env: str, obs_mode: str | None = None) -> str:
+    """The family whose frames/s a run shares: ``procgen``, ``rgb`` (MiniGrid's RGB view, its
+    default ``obs_mode``) or ``grid`` (MiniGrid's symbolic view, RandomMaze)."""
+    if env.startswith("procgen:"):
+        return "procgen"
+    return "rgb" if env in MINIGRID and (obs_mode or "rgb") == "rgb" else "grid"
+
+
+def obs_mode_of(overrides: list[str]) -> str | None:
+    """The ``obs_mode`` an experiment's overrides set (``env_options={obs_mode: rgb}``), if any."""
+    import re
+
+    found = [m.group(1) for o in overrides if (m := re.search(r"obs_mode:\s*(\w+)", o))]
+    return found[-1] if found else None
 
 
 def measured_fps() -> dict[tuple[str, str], float]:
@@ -150,7 +169,7 @@ def measured_fps() -> dict[tuple[str, str], float]:
         with open(path) as f:
             rows = [r for r in csv.DictReader(f) if r.get("fps")]
         if len(rows) > 3:
-            key = (cfg.get("agent"), family(str(cfg.get("env"))))
+            key = (cfg.get("agent"), family(str(cfg.get("env")), (cfg.get("env_options") or {}).get("obs_mode")))
             fps.setdefault(key, []).append(statistics.median(float(r["fps"]) for r in rows[2:]))
     return {k: statistics.median(v) for k, v in fps.items()}
 
@@ -175,10 +194,14 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     fps = measured_fps()
     default = min(fps.values()) if fps else 100.0
 
-    def rate(agent: str, env: str) -> float:
-        if (agent, family(env)) in fps:
-            return fps[(agent, family(env))]
-        return PROCGEN_FALLBACK_FPS if family(env) == "procgen" else default
+    def rate(agent: str, env: str, exp: str) -> float:
+        fam = family(env, obs_mode_of(EXPERIMENTS[exp].overrides))
+        if (agent, fam) in fps:
+            return fps[(agent, fam)]
+        if fam == "procgen":
+            return PROCGEN_FALLBACK_FPS
+        symbolic = fps.get((agent, "grid"), default)
+        return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values())) if fam == "rgb" else symbolic
 
     def finished(exp: str, agent: str, env: str, seed: int, frames: int) -> bool:
         return any(base is not None and study._finished(study._run_dir(base / exp, agent, env, seed), frames)
@@ -193,16 +216,17 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     runs_left = 0
     for (exp, env, agent, frames), seeds in grouped.items():
         done = sum(finished(exp, agent, env, seed, frames) for seed in seeds)
-        hours = len(seeds) * frames / rate(agent, env) / 3600
+        hours = len(seeds) * frames / rate(agent, env, exp) / 3600
         total_s += hours * 3600
-        left_s += (len(seeds) - done) * frames / rate(agent, env)
+        left_s += (len(seeds) - done) * frames / rate(agent, env, exp)
         runs_left += len(seeds) - done
         print(f"{exp:<8} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
     print(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
-          f"machine (grid worlds: {rates}; Procgen: {PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); "
-          f"about {hours / jobs:.1f} hours with --jobs {jobs}")
+          f"machine (symbolic grids: {rates}; MiniGrid's RGB view: those times the benchmark's rgb/symbolic "
+          f"ratio where no RGB run is committed; Procgen: {PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is "
+          f"committed); about {hours / jobs:.1f} hours with --jobs {jobs}")
     print(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
           f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")
     return left_s / 3600

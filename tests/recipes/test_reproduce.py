@@ -89,6 +89,23 @@ def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
     assert bad.returncode == 2 and "unknown experiment(s) fig9" in bad.stderr
 
 
+def test_the_dry_run_clocks_the_rgb_view_apart_from_the_symbolic_one(capsys, monkeypatch):
+    reproduce = _module()
+    assert reproduce.obs_mode_of(["lm=tiny", "env_options={obs_mode: rgb}"]) == "rgb"
+    assert reproduce.obs_mode_of([]) is None
+    assert reproduce.family("DoorKey-5x5") == "rgb"  # MiniGrid's default view
+    assert reproduce.family("DoorKey-5x5", "symbolic") == "grid" == reproduce.family("RandomMaze")
+    assert reproduce.family("procgen:maze", "rgb") == "procgen"
+    # the same runs take longer on the RGB view (a CNN over 56x56 images) than on the symbolic one
+    hours_rgb = reproduce.print_plan("cpu", ["fig6rgb"], 2)
+    rgb = reproduce.EXPERIMENTS["fig6rgb"]
+    symbolic = reproduce.Experiment("fig6rgb", rgb.title, rgb.envs, rgb.agents, rgb.frames,
+                                    ["env_options={obs_mode: symbolic}"])
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "fig6rgb", symbolic)
+    assert hours_rgb > reproduce.print_plan("cpu", ["fig6rgb"], 2) > 0
+    capsys.readouterr()
+
+
 def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path, monkeypatch):
     reproduce = _module()
     seen = {}
