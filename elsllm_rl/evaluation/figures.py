@@ -15,13 +15,29 @@ from elsllm_rl.evaluation.plots import (
 )
 from elsllm_rl.evaluation.statistics import bootstrap_ci
 
-__all__ = ["TASK_ABBREVIATIONS", "metric_curve", "plot_metric_panels", "plot_sweep", "plot_task_grid"]
+__all__ = ["AGENT_NAMES", "TASK_ABBREVIATIONS", "agent_name", "metric_curve", "plot_metric_panels", "plot_sweep", "plot_task_grid"]
 
 #: the seed's task abbreviations (Figure 6)
 TASK_ABBREVIATIONS = {
     "DoorKey-5x5": "DK5", "DoorKey-6x6": "DK6", "Dynamic-Obstacles-Random-6x6": "DOR", "FourRooms": "FR",
     "KeyCorridorS3R1": "KC", "RedBlueDoors-6x6": "RBD", "Unlock": "Unlock",
 }
+
+#: the agents' names as the seed writes them (legends and bar labels; runs keep the registry's names)
+AGENT_NAMES = {
+    "ppo": "PPO", "lstm_ppo": "LSTM-PPO", "dtqn": "DTQN", "helm": "HELM", "elsllm": "ELSLLM",
+    "elsllm_train_input": "ELSLLM-TrainInput", "elsllm_train_llm": "ELSLLM-TrainLLM",
+}
+
+
+def agent_name(agent: str) -> str:
+    """The seed's name of a registered agent (``"lstm_ppo"`` -> ``"LSTM-PPO"``); others unchanged.
+
+    Examples:
+        >>> agent_name("elsllm_train_llm"), agent_name("my_agent")
+        ('ELSLLM-TrainLLM', 'my_agent')
+    """
+    return AGENT_NAMES.get(agent, agent)
 
 
 def metric_curve(run_dir: str | pathlib.Path, grid: np.ndarray, key: str = "episode_return",
@@ -46,7 +62,7 @@ def _curves(ax, dirs: Sequence[str | pathlib.Path], key: str, colour: str, label
     curves = np.stack([metric_curve(d, grid, key) for d in dirs])
     if transform is not None:
         curves = transform(curves)
-    ax.plot(grid, np.nanmean(curves, 0), color=colour, label=f"{label} (n={len(dirs)})", lw=1.4)
+    ax.plot(grid, np.nanmean(curves, 0), color=colour, label=f"{agent_name(label)} (n={len(dirs)})", lw=1.4)
     if len(dirs) > 1:
         band = np.array([bootstrap_ci(curves[:, i][~np.isnan(curves[:, i])])[1:] for i in range(len(grid))])
         ax.fill_between(grid, band[:, 0], band[:, 1], color=colour, alpha=0.2, lw=0)
@@ -62,7 +78,8 @@ def _bars(ax, finals: Mapping[str, Sequence[float]], colours: Mapping[str, str],
     for agent, values in finals.items():
         kept = [v for v in values if not np.isnan(v)]
         mean, low, high = bootstrap_ci(kept)
-        labels.append({0: f"{agent} (no value)", 1: f"{agent} (1 seed)"}.get(len(kept), agent))
+        name = agent_name(agent)
+        labels.append({0: f"{name} (no value)", 1: f"{name} (1 seed)"}.get(len(kept), name))
         means.append(mean)
         errs.append((mean - low, high - mean) if len(kept) > 1 else (np.nan, np.nan))
     x = np.arange(len(names))
@@ -232,7 +249,7 @@ def plot_sweep(rows: Sequence[Mapping], out: str | pathlib.Path, title: str | No
                     ax.bar(pos, np.mean(aucs), color=f"C{ai}", width=0.8)
                     ax.plot([pos] * len(aucs), aucs, "k.", ms=4)
                 x.append(pos)
-                labels.append(f"{agent}: {config}")
+                labels.append(f"{agent_name(agent)}: {config}")
                 pos += 1
             pos += 0.6
         ax.set_xticks(x, labels, rotation=70, ha="right", fontsize=6)
