@@ -36,6 +36,7 @@ import csv
 import json
 import math
 import pathlib
+import re
 import statistics
 import subprocess
 import sys
@@ -151,8 +152,6 @@ def family(env: str, obs_mode: str | None = None) -> str:
 
 def obs_mode_of(overrides: list[str]) -> str | None:
     """The ``obs_mode`` an experiment's overrides set (``env_options={obs_mode: rgb}``), if any."""
-    import re
-
     found = [m.group(1) for o in overrides if (m := re.search(r"obs_mode:\s*(\w+)", o))]
     return found[-1] if found else None
 
@@ -201,7 +200,9 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
         if fam == "procgen":
             return PROCGEN_FALLBACK_FPS
         symbolic = fps.get((agent, "grid"), default)
-        return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values())) if fam == "rgb" else symbolic
+        if fam == "rgb":  # the slowest agent's ratio for an agent the benchmark has not measured
+            return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
+        return symbolic
 
     def finished(exp: str, agent: str, env: str, seed: int, frames: int) -> bool:
         return any(base is not None and study._finished(study._run_dir(base / exp, agent, env, seed), frames)
@@ -413,11 +414,13 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0 and the difference is "
               f"at least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid episode), *level* when not."), ""]
     lines += ["| experiment | frames per run here | the seed's | seeds | results |", "| --- | --- | --- | --- | --- |"]
+
+    def fmt(d: dict[str, int]) -> str:
+        return ", ".join(sorted({f"{v:,}" for v in d.values()}))
+
     for name, exp in EXPERIMENTS.items():
         paper = {e: exp.frames_for(e, "paper") for e in exp.envs["paper"]}
         here = {e: exp.frames_for(e, budget) for e in exp.envs[budget]}
-        def fmt(d: dict[str, int]) -> str:
-            return ", ".join(sorted({f"{v:,}" for v in d.values()}))
         scaled = "; ".join(f"{a}: x{k:g}" for a, k in exp.scale.get(budget, {}).items())
         lines.append(f"| {exp.title} | {fmt(here)}{f' ({scaled})' if scaled else ''} | {fmt(paper)} | "
                      f"{len(seeds_for(budget))} | [{prefix}{name}/]({prefix}{name}/README.md) |")
