@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import json
+import math
 import os
 import pathlib
 import shutil
@@ -127,8 +128,17 @@ def run(args) -> int:
 
 def report(args) -> int:
     sys.path.insert(0, str(ROOT))
-    from elsllm_rl.evaluation import frames_to_return, plot_runs, read_metrics, training_seconds
-    from elsllm_rl.evaluation.aggregate import iqm, probability_of_improvement, stratified_bootstrap_ci
+    from elsllm_rl.evaluation import (
+        frames_to_return,
+        plot_runs,
+        read_metrics,
+        training_seconds,
+    )
+    from elsllm_rl.evaluation.aggregate import (
+        iqm,
+        probability_of_improvement,
+        stratified_bootstrap_ci,
+    )
     from elsllm_rl.evaluation.figures import plot_metric_panels, plot_task_grid
     from elsllm_rl.evaluation.statistics import bootstrap_ci
 
@@ -159,9 +169,9 @@ def report(args) -> int:
         finals[(summary["env"], summary["agent"])].append(summary)
         if (summary["env"], summary["agent"]) not in configs and (run_dir / "config.json").is_file():
             configs[(summary["env"], summary["agent"])] = json.loads((run_dir / "config.json").read_text())
-    lines = [f"# {out.name}", "", "Final figures: mean over the episodes that ended in the last 20,480 environment "
-             "frames of each run; mean ± std over seeds, and for the final return the mean with its 95% bootstrap "
-             "interval over seeds.", ""]
+    lines = [f"# {out.name}", "", ("Final figures: mean over the episodes that ended in the last 20,480 environment "
+                                   "frames of each run; mean ± std over seeds, and for the final return the mean "
+                                   "with its 95% bootstrap interval over seeds."), ""]
     lines += [(f"Frames to return {args.threshold}: the first frame count at which the mean return over the "
                "trailing 20,480-frame window reaches it, mean over the seeds that got there (how many did)."), ""]
     lines += [("| env | agent | seeds | frames | final return | final return, 95% CI | final episode length | "
@@ -169,7 +179,7 @@ def report(args) -> int:
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
 
     def fmt(values):
-        values = [v for v in values if v == v]
+        values = [v for v in values if not math.isnan(v)]
         if not values:
             return "n/a"
         if len(values) == 1:
@@ -177,8 +187,8 @@ def report(args) -> int:
         return f"{statistics.mean(values):.3f} ± {statistics.stdev(values):.3f}"
 
     def ci(values):
-        mean, low, high = bootstrap_ci([v for v in values if v == v])
-        return f"{mean:.3f} [{low:.3f}, {high:.3f}]" if mean == mean else "n/a"
+        mean, low, high = bootstrap_ci([v for v in values if not math.isnan(v)])
+        return f"{mean:.3f} [{low:.3f}, {high:.3f}]" if not math.isnan(mean) else "n/a"
 
     def reached(runs):
         hits = [r["frames_to_threshold"] for r in runs if r["frames_to_threshold"] is not None]
@@ -200,8 +210,8 @@ def report(args) -> int:
     per_agent = {a: {e: np.array([r["final_return"] for r in finals[(e, a)]]) for e in envs if (e, a) in finals}
                  for a in agents}
     if len(envs) > 1:
-        lines += ["Across tasks (final return; IQM: interquartile mean over all runs, 95% stratified bootstrap "
-                  "interval; agents with runs on every task):", "", "| agent | tasks | runs | IQM | 95% CI |",
+        lines += [("Across tasks (final return; IQM: interquartile mean over all runs, 95% stratified bootstrap "
+                   "interval; agents with runs on every task):"), "", "| agent | tasks | runs | IQM | 95% CI |",
                   "| --- | --- | --- | --- | --- |"]
         for a in agents:
             if len(per_agent[a]) == len(envs):
@@ -212,8 +222,8 @@ def report(args) -> int:
     if "elsllm" in agents and len(per_agent["elsllm"]) == len(envs):
         others = [a for a in agents if a != "elsllm" and len(per_agent[a]) == len(envs)]
         if others:
-            lines += ["Probability of improvement: P(an ELSLLM run's final return > a baseline run's) on a task "
-                      "drawn uniformly, ties half (95% stratified bootstrap interval); 0.5 is level.", "",
+            lines += [("Probability of improvement: P(an ELSLLM run's final return > a baseline run's) on a task "
+                       "drawn uniformly, ties half (95% stratified bootstrap interval); 0.5 is level."), "",
                       "| ELSLLM over | P(improvement) | 95% CI |", "| --- | --- | --- |"]
             for a in others:
                 p, lo, hi = probability_of_improvement(per_agent["elsllm"], per_agent[a])
@@ -239,7 +249,7 @@ def report(args) -> int:
         plot_runs(dirs, png, title=env)
         lines.append(f"![{env}]({png.name})")
     keys = ("settings", "env_options", "num_envs", "rollout_len", "epochs", "minibatches", "lr", "ent_coef",
-            "gae_lambda", "lm", "beta", "window")
+            "ent_coef_final", "gae_lambda", "lm", "beta", "window")
     for env in envs:
         lines += ["", f"Configuration on {env} (each agent's first run; DTQN's own keys in its config.json):", "",
                   "| agent | " + " | ".join(keys) + " |", "| --- " * (len(keys) + 1) + "|"]
@@ -352,12 +362,12 @@ def sweep_report(args) -> int:
     tasks = list(grid["tasks"])
     budget = ", ".join(f"{t} {grid['tasks'][t]:,} frames" for t in tasks)
     lines = [f"# Tuning sweep ({out.name})", "",
-             f"Each agent tries {len(next(iter(grid['grids'].values())))} configurations of "
+             (f"Each agent tries {len(next(iter(grid['grids'].values())))} configurations of "
              f"`recipes/configs/sweep.yaml` on {budget} (DTQN: x{grid.get('frames_scale', {}).get('dtqn', 1.0)} of "
              f"the frames), seeds {grid['seeds']}, symbolic view. Rule: the configuration with the largest mean area "
              "under the return curve (AUC: the frame-weighted mean return over the run, `return_auc`) over the tasks "
              "and seeds is the agent's choice. Cells: mean AUC over seeds (each seed's), and the mean final return "
-             "(last 20,480 frames).", "",
+             "(last 20,480 frames)."), "",
              "| agent | configuration | " + " | ".join(f"{t} AUC" for t in tasks) + " | mean AUC | "
              + " | ".join(f"{t} final" for t in tasks) + " | chosen |",
              "| --- | --- | " + " | ".join("---" for _ in tasks) + " | --- | " + " | ".join("---" for _ in tasks)
