@@ -204,23 +204,26 @@ def report(args) -> int:
         )
     lines.append("")
     # across tasks: IQM of the final return (stratified bootstrap over each task's seeds), and
-    # the probability that an ELSLLM run beats a run of each other agent on a random task
+    # the probability that an ELSLLM run beats a run of each other agent on a random task; both
+    # over the tasks every agent has run, so that a task still under way compares no one
     agents = sorted({agent for _, agent in finals})
     envs = sorted({env for env, _ in finals})
-    per_agent = {a: {e: np.array([r["final_return"] for r in finals[(e, a)]]) for e in envs if (e, a) in finals}
-                 for a in agents}
-    if len(envs) > 1:
-        lines += [("Across tasks (final return; IQM: interquartile mean over all runs, 95% stratified bootstrap "
-                   "interval; agents with runs on every task):"), "", "| agent | tasks | runs | IQM | 95% CI |",
+    shared = [e for e in envs if all((e, a) in finals for a in agents)]
+    per_agent = {a: {e: np.array([r["final_return"] for r in finals[(e, a)]]) for e in shared} for a in agents}
+    if len(shared) > 1:
+        left_out = [e for e in envs if e not in shared]
+        scope = (f"the {len(shared)} tasks every agent has run; left out, not yet run by every agent: "
+                 f"{', '.join(left_out)}" if left_out else "every task")
+        lines += [(f"Across tasks (final return; IQM: interquartile mean over all runs, 95% stratified bootstrap "
+                   f"interval; over {scope}):"), "", "| agent | tasks | runs | IQM | 95% CI |",
                   "| --- | --- | --- | --- | --- |"]
         for a in agents:
-            if len(per_agent[a]) == len(envs):
-                v, lo, hi = stratified_bootstrap_ci(per_agent[a], statistic=iqm)
-                runs = sum(len(x) for x in per_agent[a].values())
-                lines.append(f"| {a} | {len(envs)} | {runs} | {v:.3f} | [{lo:.3f}, {hi:.3f}] |")
+            v, lo, hi = stratified_bootstrap_ci(per_agent[a], statistic=iqm)
+            runs = sum(len(x) for x in per_agent[a].values())
+            lines.append(f"| {a} | {len(shared)} | {runs} | {v:.3f} | [{lo:.3f}, {hi:.3f}] |")
         lines.append("")
-    if "elsllm" in agents and len(per_agent["elsllm"]) == len(envs):
-        others = [a for a in agents if a != "elsllm" and len(per_agent[a]) == len(envs)]
+    if "elsllm" in agents and len(shared) > 1:
+        others = [a for a in agents if a != "elsllm"]
         if others:
             lines += [("Probability of improvement: P(an ELSLLM run's final return > a baseline run's) on a task "
                        "drawn uniformly, ties half (95% stratified bootstrap interval); 0.5 is level."), "",

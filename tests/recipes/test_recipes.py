@@ -135,6 +135,21 @@ def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_impro
     assert (out / "figure.png").is_file()
 
 
+def test_report_aggregates_over_the_tasks_every_agent_has_run(tmp_path):
+    root, out = tmp_path / "runs", tmp_path / "out"
+    for env in ("DoorKey-5x5", "DoorKey-6x6"):
+        for seed in range(3):
+            _fake_run(root, "elsllm", env, seed, 0.9 + 0.01 * seed)
+            _fake_run(root, "ppo", env, seed, 0.5 + 0.01 * seed)
+    _fake_run(root, "ppo", "Unlock", 0, 1.0)  # a task under way: only PPO has a run there
+    res = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out))
+    assert res.returncode == 0, res.stderr[-2000:]
+    table = (out / "README.md").read_text()
+    assert "over the 2 tasks every agent has run; left out, not yet run by every agent: Unlock" in table
+    assert "| elsllm | 2 | 6 | 0.910 |" in table and "| ppo | 2 | 6 | 0.510 |" in table
+    assert "| ppo | 1.00 | [1.00, 1.00] |" in table
+
+
 def test_report_keeps_the_committed_runs_of_earlier_sessions_and_study_skips_them(tmp_path):
     root, out = tmp_path / "runs", tmp_path / "out"
     _fake_run(root, "elsllm", "Unlock", 0, 0.9)
