@@ -118,12 +118,17 @@ def _fake_run(root: pathlib.Path, agent: str, env: str, seed: int, final: float)
     (d / "config.json").write_text(json.dumps({"num_envs": 16, "rollout_len": 128, "env_options": {}, "lr": 7e-4}))
 
 
-def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_improvement(tmp_path):
-    root, out = tmp_path / "runs", tmp_path / "out"
-    for env in ("DoorKey-5x5", "Unlock"):
+def _fake_grid(root: pathlib.Path, envs: tuple[str, ...]) -> None:
+    """Three seeds of ELSLLM (final 0.90-0.92) and PPO (0.50-0.52) on each of ``envs``."""
+    for env in envs:
         for seed in range(3):
             _fake_run(root, "elsllm", env, seed, 0.9 + 0.01 * seed)
             _fake_run(root, "ppo", env, seed, 0.5 + 0.01 * seed)
+
+
+def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_improvement(tmp_path):
+    root, out = tmp_path / "runs", tmp_path / "out"
+    _fake_grid(root, ("DoorKey-5x5", "Unlock"))
     res = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out))
     assert res.returncode == 0, res.stderr[-2000:]
     table = (out / "README.md").read_text()
@@ -137,10 +142,7 @@ def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_impro
 
 def test_report_aggregates_over_the_tasks_every_agent_has_run(tmp_path):
     root, out = tmp_path / "runs", tmp_path / "out"
-    for env in ("DoorKey-5x5", "DoorKey-6x6"):
-        for seed in range(3):
-            _fake_run(root, "elsllm", env, seed, 0.9 + 0.01 * seed)
-            _fake_run(root, "ppo", env, seed, 0.5 + 0.01 * seed)
+    _fake_grid(root, ("DoorKey-5x5", "DoorKey-6x6"))
     _fake_run(root, "ppo", "Unlock", 0, 1.0)  # a task under way: only PPO has a run there
     res = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out))
     assert res.returncode == 0, res.stderr[-2000:]
