@@ -118,6 +118,7 @@ EXPERIMENTS = {
     ),
 }
 DERIVED = {"table1": "fig6", "table2": "fig6"}  # tables read the runs of a figure
+SEED_CLAIMS = ("fig5", "fig6", "table1", "fig7", "fig8", "table2")  # REPORT.md has a verdict for each, run or not
 #: the seed's Table 1: DTQN's final return, mean and std over its seeds
 SEED_TABLE1 = {"DoorKey-5x5": (0.94, 0.0), "DoorKey-6x6": (0.31, 0.29), "Dynamic-Obstacles-Random-6x6": (0.94, 0.0),
                "FourRooms": (0.09, 0.02), "KeyCorridorS3R1": (0.0, 0.0), "RedBlueDoors-6x6": (0.0, 0.0),
@@ -404,8 +405,14 @@ def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
 
 def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.Path | None = None) -> pathlib.Path:
     """REPORT.md (at ``path``, default ``out/REPORT.md``): a verdict per claim of the seed,
-    from the runs reported under ``out``."""
+    from the runs reported under ``out``.
+
+    Every claim of the seed gets its verdict whichever experiments ``only`` names (a claim
+    whose runs are not there yet reads *inconclusive at this budget (not run)*); the opt-in
+    RGB section is written when named or when its results are under ``out``."""
     path = path or out / "REPORT.md"
+    # every claim of the seed, whichever experiments ran this time: the ones not run yet say so
+    only = [*SEED_CLAIMS, *only] + (["fig6rgb"] if (out / "fig6rgb").is_dir() else [])
     prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
     lines = [f"# Reproducing the seed: verdicts at the `{budget}` budget", "",
              (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "

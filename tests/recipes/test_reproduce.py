@@ -130,6 +130,17 @@ def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path,
         assert cmd.index("device=auto") < cmd.index("device=cpu")
 
 
+def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_path):
+    reproduce = _module()
+    out = tmp_path / "out"
+    out.mkdir()
+    report = reproduce.write_report("cpu", out, ["fig6", "table1"]).read_text()
+    assert report.count("**Verdict: ") == 8 and "### Figure 5:" in report and "### Table 2:" in report
+    assert "**Verdict: inconclusive at this budget (not run)" in report and "### The RGB partial view" not in report
+    (out / "fig6rgb").mkdir()  # the opt-in section appears once its results are there
+    assert "### The RGB partial view" in reproduce.write_report("cpu", out, ["fig5"]).read_text()
+
+
 @pytest.mark.procgen
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
     res = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "smoke", "--root", str(tmp_path)],
