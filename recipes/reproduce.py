@@ -144,10 +144,13 @@ RGB_OVER_SYMBOLIC_FPS = {"ppo": 234 / 854, "elsllm": 145 / 327, "helm": 161 / 36
 
 
 def family(env: str, obs_mode: str | None = None) -> str:
-    """The family whose frames/s a run shares: ``procgen``, ``rgb`` (MiniGrid's RGB view, its
-    default ``obs_mode``) or ``grid`` (MiniGrid's symbolic view, RandomMaze)."""
+    """The family whose frames/s a run shares: ``procgen``, ``randommaze`` (its env steps
+    are slower than MiniGrid's: PPO ran about 3x slower there), ``rgb`` (MiniGrid's RGB view,
+    its default ``obs_mode``) or ``grid`` (MiniGrid's symbolic view)."""
     if env.startswith("procgen:"):
         return "procgen"
+    if env == "RandomMaze":
+        return "randommaze"
     return "rgb" if env in MINIGRID and (obs_mode or "rgb") == "rgb" else "grid"
 
 
@@ -200,7 +203,7 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
             return fps[(agent, fam)]
         if fam == "procgen":
             return PROCGEN_FALLBACK_FPS
-        symbolic = fps.get((agent, "grid"), default)
+        symbolic = fps.get((agent, "grid"), default)  # RandomMaze too, until one of its runs is committed
         if fam == "rgb":  # the slowest agent's ratio for an agent the benchmark has not measured
             return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
         return symbolic
@@ -226,8 +229,8 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
     print(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
-          f"machine (symbolic grids: {rates}; MiniGrid's RGB view: those times the benchmark's rgb/symbolic "
-          f"ratio where no RGB run is committed; Procgen: {PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is "
+          f"machine (symbolic grids: {rates}; RandomMaze: the same where none of its runs is committed; MiniGrid's "
+          f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: {PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is "
           f"committed); about {hours / jobs:.1f} hours with --jobs {jobs}")
     print(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
           f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")

@@ -94,7 +94,7 @@ def test_the_dry_run_clocks_the_rgb_view_apart_from_the_symbolic_one(capsys, mon
     assert reproduce.obs_mode_of(["lm=tiny", "env_options={obs_mode: rgb}"]) == "rgb"
     assert reproduce.obs_mode_of([]) is None
     assert reproduce.family("DoorKey-5x5") == "rgb"  # MiniGrid's default view
-    assert reproduce.family("DoorKey-5x5", "symbolic") == "grid" == reproduce.family("RandomMaze")
+    assert reproduce.family("DoorKey-5x5", "symbolic") == "grid" != reproduce.family("RandomMaze")
     assert reproduce.family("procgen:maze", "rgb") == "procgen"
     # the same runs take longer on the RGB view (a CNN over 56x56 images) than on the symbolic one
     hours_rgb = reproduce.print_plan("cpu", ["fig6rgb"], 2)
@@ -104,6 +104,20 @@ def test_the_dry_run_clocks_the_rgb_view_apart_from_the_symbolic_one(capsys, mon
     monkeypatch.setitem(reproduce.EXPERIMENTS, "fig6rgb", symbolic)
     assert hours_rgb > reproduce.print_plan("cpu", ["fig6rgb"], 2) > 0
     capsys.readouterr()
+
+
+def test_the_dry_run_clocks_randommaze_by_its_own_runs_once_committed(capsys, monkeypatch):
+    reproduce = _module()
+
+    def ppo_hours():
+        reproduce.print_plan("cpu", ["fig5"], 2)
+        row = next(line for line in capsys.readouterr().out.splitlines() if " ppo " in line)
+        return float(row.split()[-1])
+
+    monkeypatch.setattr(reproduce, "measured_fps", lambda: {("ppo", "grid"): 1000.0})
+    assert ppo_hours() == round(3 * 300_000 / 1000 / 3600, 1)  # no RandomMaze run yet: the grid's clock
+    monkeypatch.setattr(reproduce, "measured_fps", lambda: {("ppo", "grid"): 1000.0, ("ppo", "randommaze"): 250.0})
+    assert ppo_hours() == 1.0
 
 
 def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path, monkeypatch):
