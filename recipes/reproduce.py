@@ -144,8 +144,9 @@ RGB_OVER_SYMBOLIC_FPS = {"ppo": 234 / 854, "elsllm": 145 / 327, "helm": 161 / 36
 
 
 def family(env: str, obs_mode: str | None = None) -> str:
-    """The family whose frames/s a run shares: ``procgen``, ``randommaze`` (its env steps
-    are slower than MiniGrid's: PPO ran about 3x slower there), ``rgb`` (MiniGrid's RGB view,
+    """The family whose frames/s a run shares: ``procgen``, ``randommaze`` (its 9x9 RGB view
+    goes through a three-layer CNN: a PPO update there took about 9x one on MiniGrid's
+    symbolic view, and PPO ran about 3x slower), ``rgb`` (MiniGrid's RGB view,
     its default ``obs_mode``) or ``grid`` (MiniGrid's symbolic view)."""
     if env.startswith("procgen:"):
         return "procgen"
