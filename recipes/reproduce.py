@@ -231,8 +231,9 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
     print(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
           f"machine (symbolic grids: {rates}; RandomMaze: the same where none of its runs is committed; MiniGrid's "
-          f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: {PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is "
-          f"committed); about {hours / jobs:.1f} hours with --jobs {jobs}")
+          f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
+          f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
+          f"--jobs {jobs}")
     print(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
           f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")
     return left_s / 3600
@@ -416,7 +417,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     RGB section is written when named or when its results are under ``out``."""
     path = path or out / "REPORT.md"
     # every claim of the seed, whichever experiments ran this time: the ones not run yet say so
-    only = [*SEED_CLAIMS, *only] + (["fig6rgb"] if (out / "fig6rgb").is_dir() else [])
+    claims = [*SEED_CLAIMS, *only] + (["fig6rgb"] if (out / "fig6rgb").is_dir() else [])
     prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
     lines = [f"# Reproducing the seed: verdicts at the `{budget}` budget", "",
              (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
@@ -440,7 +441,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     def section(name):
         return _finals(out / name) if (out / name).is_dir() else {}
 
-    if "fig6" in only or "table1" in only:
+    if "fig6" in claims or "table1" in claims:
         finals = section("fig6")
         envs = EXPERIMENTS["fig6"].envs[budget]
         base = ["ppo", "lstm_ppo", "dtqn", "helm"]
@@ -479,12 +480,12 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "holds" if "ahead" in got and "behind" in got else "does not hold" if len(got) == len(envs) and
             len(set(got)) == 1 and got[0] != "level" else "inconclusive at this budget", rows_l)
         lines += _verdict_lines(*_table1(finals, envs))
-    if "fig5" in only:
+    if "fig5" in claims:
         lines += _ahead_claim(
             section("fig5"), ["RandomMaze"], ["ppo", "lstm_ppo"],
             "Figure 5: ELSLLM ahead of PPO and LSTM-PPO on RandomMaze",
             "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.")
-    if "fig7" in only:
+    if "fig7" in claims:
         envs = EXPERIMENTS["fig7"].envs[budget]
         lines += _ahead_claim(
             section("fig7"), envs, ["ppo", "lstm_ppo", "helm"],
@@ -492,19 +493,19 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "On the Dodgeball and Miner tasks, ELSLLM exhibits clear advantages ... All four methods fail ... in "
             "the Caveflyer task.",
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")])
-    if "fig8" in only:
+    if "fig8" in claims:
         lines += _ahead_claim(
             section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],
             "Figure 8: ELSLLM ahead of TrainInput and TrainLLM on Unlock",
             "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
             "both ablations).")
-    if "fig6rgb" in only:
+    if "fig6rgb" in claims:
         finals = section("fig6rgb")
         rows, _ = _pairwise(finals, EXPERIMENTS["fig6rgb"].envs[budget], "elsllm", ["ppo", "helm"])
         lines += ["### The RGB partial view (not a claim of the seed: its own observation, issue 14)", "",
                   "ELSLLM against PPO and HELM on the 56x56 RGB view, where the CNN's encoding is weaker:", "",
                   *rows, ""]
-    if "table2" in only:
+    if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}
         rows = ["| agent | value MSE here [95% CI] | states | the seed's MSE | here against the seed |",
@@ -555,7 +556,7 @@ def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episod
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--budget", choices=BUDGETS, required=True)
-    parser.add_argument("--only", default="fig5,fig6,fig7,fig8,table1,table2",
+    parser.add_argument("--only", default=",".join(SEED_CLAIMS),
                         help="comma-separated: fig5, fig6, fig7, fig8, table1, table2 (and fig6rgb, opt in)")
     parser.add_argument("--root", default=None, help="run directories (default runs/reproduce_BUDGET)")
     parser.add_argument("--out", default=None, help="results and REPORT.md (default docs/results, smoke: ROOT/results)")
