@@ -204,7 +204,10 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
             return fps[(agent, fam)]
         if fam == "procgen":
             return PROCGEN_FALLBACK_FPS
-        symbolic = fps.get((agent, "grid"), default)  # RandomMaze too, until one of its runs is committed
+        symbolic = fps.get((agent, "grid"), default)
+        if fam == "randommaze":  # the other agents' RandomMaze/symbolic ratio, until one of its runs is committed
+            ratios = [v / fps[(a, "grid")] for (a, f), v in fps.items() if f == fam and (a, "grid") in fps]
+            return symbolic * statistics.median(ratios) if ratios else symbolic
         if fam == "rgb":  # the slowest agent's ratio for an agent the benchmark has not measured
             return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
         return symbolic
@@ -230,7 +233,7 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
     print(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
-          f"machine (symbolic grids: {rates}; RandomMaze: the same where none of its runs is committed; MiniGrid's "
+          f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median RandomMaze/symbolic ratio where none of its runs is committed; MiniGrid's "
           f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
           f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
           f"--jobs {jobs}")

@@ -118,6 +118,12 @@ def test_the_dry_run_clocks_randommaze_by_its_own_runs_once_committed(capsys, mo
     assert ppo_hours() == round(3 * 300_000 / 1000 / 3600, 1)  # no RandomMaze run yet: the grid's clock
     monkeypatch.setattr(reproduce, "measured_fps", lambda: {("ppo", "grid"): 1000.0, ("ppo", "randommaze"): 250.0})
     assert ppo_hours() == 1.0
+    # an agent with none of its own RandomMaze runs: its symbolic rate times the others' RandomMaze/symbolic ratio
+    monkeypatch.setattr(reproduce, "measured_fps", lambda: {("elsllm", "grid"): 1000.0, ("ppo", "grid"): 1000.0,
+                                                            ("ppo", "randommaze"): 250.0})
+    reproduce.print_plan("cpu", ["fig5"], 2)
+    row = next(line for line in capsys.readouterr().out.splitlines() if " elsllm " in line)
+    assert float(row.split()[-1]) == 1.0
 
 
 def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path, monkeypatch):
