@@ -74,7 +74,9 @@ def main(argv: list[str]) -> int:
             from elsllm_rl.evaluation.value_error import value_errors
 
             err = value_errors(agent.env, agent.value_policy, args.episodes, cfg["gamma"], seed=args.seed)
-            figures["value_error"] = {k: err[k] for k in ("mse", "low", "high", "states", "episodes")}
+            # the per-episode errors too, so several seeds' evaluations can be pooled (reproduce.py's Table 2)
+            figures["value_error"] = {k: err[k] for k in ("mse", "low", "high", "states", "episodes", "episode_mse",
+                                                          "episode_length")}
             print(f"  {'value MSE':>14}: {err['mse']:.4f}  (95% CI {err['low']:.4f} to {err['high']:.4f}; "
                   f"{err['states']} states of {err['episodes']} sampled episodes, gamma {cfg['gamma']})")
     agent.env.close()

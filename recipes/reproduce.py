@@ -511,12 +511,13 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}
-        rows = ["| agent | value MSE here [95% CI] | states | the seed's MSE | here against the seed |",
-                "| --- | --- | --- | --- | --- |"]
+        rows = ["| agent | value MSE here [95% CI] | seeds (MSE each) | states | the seed's MSE | here against the seed |",
+                "| --- | --- | --- | --- | --- | --- |"]
         for a in TABLE2_AGENTS:
             r = table.get(a)
-            rows.append(f"| {a} | " + (f"{r['mse']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {r['states']}"
-                                       if r else "not run | -") + f" | {SEED_TABLE2[a]} | "
+            each = ", ".join(f"s{s} {m:.4f}" for s, m in (r or {}).get("per_seed", {}).items())
+            rows.append(f"| {a} | " + (f"{r['mse']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {each} | {r['states']}"
+                                       if r else "not run | - | -") + f" | {SEED_TABLE2[a]} | "
                         + (_against_seed(r["mse"], r["low"], r["high"], SEED_TABLE2[a], lower_is_better=True)
                            if r else "-") + " |")
         order_here = sorted(table, key=lambda a: table[a]["mse"])
@@ -535,25 +536,45 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
 
 
 def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episodes: int) -> None:
-    """Table 2: each agent's longest-trained Unlock run of fig6 through evaluate.py --value-error."""
+    """Table 2: every finished Unlock run of fig6 (each agent's seeds, trained the full
+    budget) through ``evaluate.py --value-error``, one JSON per run under OUT/table2, then
+    each agent's seeds pooled into one MSE with a bootstrap interval stratified by seed.
+
+    A run already evaluated there (same frames) is not evaluated again, and a committed
+    evaluation whose checkpoint this machine lacks (run directories stay out of git) still
+    counts: the table is rebuilt from OUT/table2, so a report on another machine loses nothing."""
+    from elsllm_rl.evaluation.value_error import pool_value_errors
+
+    frames = EXPERIMENTS["fig6"].frames_for("Unlock", budget)
+    target_dir = out / "table2"
+    target_dir.mkdir(parents=True, exist_ok=True)
     table = {}
     for agent in TABLE2_AGENTS:
-        runs = sorted((root / "fig6").glob(f"{agent}_Unlock_s*/summary.json"),
-                      key=lambda p: -json.loads(p.read_text()).get("frames", 0))
-        if not runs:
-            continue
-        run_dir = runs[0].parent
-        target = out / "table2" / f"{agent}.json"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        cmd = [sys.executable, str(ROOT / "recipes" / "evaluate.py"), str(run_dir), "--episodes", str(episodes),
-               "--sample", "--value-error", "--json", str(target)]
-        print("[reproduce] " + " ".join(cmd), flush=True)
-        if subprocess.call(cmd, cwd=ROOT) == 0 and target.is_file():
-            figures = json.loads(target.read_text())
-            if "value_error" in figures:
-                table[agent] = {**figures["value_error"], "run": run_dir.name, "frames": figures["frames"]}
-    (out / "table2").mkdir(parents=True, exist_ok=True)
-    (out / "table2" / "value_error.json").write_text(json.dumps(table, indent=2) + "\n")
+        for run_dir in sorted((root / "fig6").glob(f"{agent}_Unlock_s*")):
+            target = target_dir / f"{run_dir.name}.json"
+            summary = run_dir / "summary.json"
+            if not (run_dir / "checkpoint.pt").is_file() or not study._finished(run_dir, frames):
+                continue
+            run_frames = json.loads(summary.read_text()).get("frames")
+            done = json.loads(target.read_text()) if target.is_file() else {}
+            if done.get("frames") == run_frames and "episode_mse" in done.get("value_error", {}):
+                continue  # evaluated already, with the per-episode errors the pooling needs
+            cmd = [sys.executable, str(ROOT / "recipes" / "evaluate.py"), str(run_dir), "--episodes", str(episodes),
+                   "--sample", "--value-error", "--json", str(target)]
+            print("[reproduce] " + " ".join(cmd), flush=True)
+            if subprocess.call(cmd, cwd=ROOT) != 0:
+                print(f"reproduce: Table 2's evaluation of {run_dir} failed; it is left out", file=sys.stderr)
+        evaluated = {}
+        for path in sorted(target_dir.glob(f"{agent}_Unlock_s*.json")):
+            figures = json.loads(path.read_text())
+            if "episode_mse" in figures.get("value_error", {}):
+                evaluated[int(figures["seed"])] = figures
+        if evaluated:
+            seeds = sorted(evaluated)
+            pooled = pool_value_errors([evaluated[s]["value_error"] for s in seeds])
+            table[agent] = {**pooled, "seeds": seeds, "frames": min(evaluated[s]["frames"] for s in seeds),
+                            "per_seed": {str(s): evaluated[s]["value_error"]["mse"] for s in seeds}}
+    (target_dir / "value_error.json").write_text(json.dumps(table, indent=2) + "\n")
 
 
 def main(argv: list[str]) -> int:

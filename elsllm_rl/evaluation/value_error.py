@@ -6,7 +6,7 @@ import torch
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["discounted_returns", "value_errors"]
+__all__ = ["discounted_returns", "pool_value_errors", "value_errors"]
 
 
 def discounted_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -86,3 +86,45 @@ def value_errors(
         "mse": float(sq.sum() / ln.sum()), "low": float(low), "high": float(high), "states": int(ln.sum()),
         "episodes": len(sq), "episode_mse": (sq / ln).tolist(), "episode_length": [int(x) for x in ln],
     }
+
+
+def pool_value_errors(runs: list[dict], seed: int = 0, samples: int = 2000) -> dict:
+    """One MSE over the states of several runs' :func:`value_errors` (seeds of one agent),
+    with a 95% bootstrap interval stratified by run: each resample draws every run's
+    episodes from that run's own, so each seed keeps its weight.
+
+    Args:
+        runs: :func:`value_errors` results, each with ``episode_mse`` and ``episode_length``.
+        seed: the bootstrap's seed.
+        samples: bootstrap resamples.
+
+    Returns:
+        ``mse`` (over every state of every run), ``low``/``high``, ``states``, ``episodes``
+        and ``runs``.
+
+    Examples:
+        >>> a = {"episode_mse": [0.0, 0.0], "episode_length": [10, 10]}
+        >>> b = {"episode_mse": [1.0, 1.0], "episode_length": [5, 5]}
+        >>> round(pool_value_errors([a, b])["mse"], 4)
+        0.3333
+    """
+    if not runs:
+        raise ValueError("pool_value_errors needs at least one run's value errors")
+    for i, run in enumerate(runs):
+        if len(run.get("episode_mse", [])) != len(run.get("episode_length", [])) or not run.get("episode_mse"):
+            raise ValueError(f"run {i} has no per-episode value errors (episode_mse and episode_length of one length)")
+    rng = np.random.default_rng(seed)
+    sq_total = np.zeros(samples)
+    len_total = np.zeros(samples)
+    sq_all = len_all = 0.0
+    for run in runs:
+        ln = np.asarray(run["episode_length"], dtype=float)
+        sq = np.asarray(run["episode_mse"], dtype=float) * ln
+        idx = rng.integers(0, len(sq), size=(samples, len(sq)))
+        sq_total += sq[idx].sum(1)
+        len_total += ln[idx].sum(1)
+        sq_all += float(sq.sum())
+        len_all += float(ln.sum())
+    low, high = np.quantile(sq_total / len_total, [0.025, 0.975])
+    return {"mse": sq_all / len_all, "low": float(low), "high": float(high), "states": int(len_all),
+            "episodes": sum(len(r["episode_mse"]) for r in runs), "runs": len(runs)}

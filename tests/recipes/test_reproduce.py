@@ -174,3 +174,39 @@ def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_p
     for name in ("fig5", "fig6", "fig7", "fig8"):
         assert (tmp_path / "results" / name / "README.md").is_file(), name
     assert (tmp_path / "results" / "table2" / "value_error.json").is_file()
+
+
+def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_checkpoints(tmp_path, monkeypatch):
+    import json
+
+    reproduce = _module()
+    root, out = tmp_path / "runs", tmp_path / "out"
+    frames = reproduce.EXPERIMENTS["fig6"].frames_for("Unlock", "cpu")
+
+    def evaluation(seed, mse):
+        return {"agent": "ppo", "seed": seed, "frames": frames,
+                "value_error": {"mse": mse, "episode_mse": [mse, mse], "episode_length": [10, 10]}}
+
+    (out / "table2").mkdir(parents=True)  # seed 0's evaluation is committed; its checkpoint is on another machine
+    (out / "table2" / "ppo_Unlock_s0.json").write_text(json.dumps(evaluation(0, 0.01)))
+    for seed, run_frames in ((1, frames), (2, frames // 2)):  # seed 2 has not finished: not evaluated
+        run = root / "fig6" / f"ppo_Unlock_s{seed}"
+        run.mkdir(parents=True)
+        (run / "checkpoint.pt").write_bytes(b"")
+        (run / "summary.json").write_text(json.dumps({"frames": run_frames}))
+    calls = []
+
+    def evaluate(cmd, cwd):
+        calls.append(cmd[2])
+        pathlib.Path(cmd[cmd.index("--json") + 1]).write_text(json.dumps(evaluation(1, 0.03)))
+        return 0
+
+    monkeypatch.setattr(reproduce.subprocess, "call", evaluate)
+    reproduce.value_error_table("cpu", root, out, episodes=2)
+    reproduce.value_error_table("cpu", root, out, episodes=2)  # already evaluated: not again
+    assert calls == [str(root / "fig6" / "ppo_Unlock_s1")]
+    ppo = json.loads((out / "table2" / "value_error.json").read_text())["ppo"]
+    assert ppo["seeds"] == [0, 1] and ppo["per_seed"] == {"0": 0.01, "1": 0.03}
+    assert ppo["mse"] == pytest.approx(0.02) and ppo["states"] == 40
+    report = reproduce.write_report("cpu", out, ["table2"]).read_text()
+    assert "| ppo | 0.0200 [" in report and "s0 0.0100, s1 0.0300" in report
