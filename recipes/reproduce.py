@@ -233,7 +233,8 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
     print(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
-          f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median RandomMaze/symbolic ratio where none of its runs is committed; MiniGrid's "
+          f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median "
+          f"RandomMaze/symbolic ratio where none of its runs is committed; MiniGrid's "
           f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
           f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
           f"--jobs {jobs}")
@@ -552,10 +553,9 @@ def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episod
     for agent in TABLE2_AGENTS:
         for run_dir in sorted((root / "fig6").glob(f"{agent}_Unlock_s*")):
             target = target_dir / f"{run_dir.name}.json"
-            summary = run_dir / "summary.json"
             if not (run_dir / "checkpoint.pt").is_file() or not study._finished(run_dir, frames):
                 continue
-            run_frames = json.loads(summary.read_text()).get("frames")
+            run_frames = json.loads((run_dir / "summary.json").read_text()).get("frames")
             done = json.loads(target.read_text()) if target.is_file() else {}
             if done.get("frames") == run_frames and "episode_mse" in done.get("value_error", {}):
                 continue  # evaluated already, with the per-episode errors the pooling needs
