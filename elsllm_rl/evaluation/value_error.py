@@ -78,14 +78,9 @@ def value_errors(
                     values[i], rewards[i] = [], []
             td = td_root
     sq, ln = np.array(sq_sums), np.array(lengths, dtype=float)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(sq), size=(2000, len(sq)))
-    boot = sq[idx].sum(1) / ln[idx].sum(1)
-    low, high = np.quantile(boot, [0.025, 0.975])
-    return {
-        "mse": float(sq.sum() / ln.sum()), "low": float(low), "high": float(high), "states": int(ln.sum()),
-        "episodes": len(sq), "episode_mse": (sq / ln).tolist(), "episode_length": [int(x) for x in ln],
-    }
+    run = {"episode_mse": (sq / ln).tolist(), "episode_length": [int(x) for x in ln]}
+    pooled = pool_value_errors([run], seed=seed)  # one run: the bootstrap over its episodes
+    return {**{k: pooled[k] for k in ("mse", "low", "high", "states", "episodes")}, **run}
 
 
 def pool_value_errors(runs: list[dict], seed: int = 0, samples: int = 2000) -> dict:
