@@ -349,6 +349,28 @@ def _pairwise(finals, envs, agent, others) -> tuple[list[str], dict[str, dict[st
     return rows, verdicts
 
 
+def _view_rows(rgb, symbolic, envs: list[str], agents: list[str]) -> list[str]:
+    """One row per (task, agent) run on both views: the mean final return on each (seeds
+    in brackets) and the RGB view against the symbolic one: *higher*, *lower* or *level* by
+    :func:`compare`'s rule."""
+    rows = ["| task | agent | symbolic (seeds) | RGB (seeds) | RGB against symbolic [95% CI] |",
+            "| --- | --- | --- | --- | --- |"]
+
+    def mean(values: list[float]) -> str:
+        kept = [x for x in values if not math.isnan(x)]
+        return f"{statistics.mean(kept):.3f} ({len(values)})" if kept else f"no episode ended ({len(values)})"
+
+    for env in envs:
+        for agent in agents:
+            if (env, agent) not in rgb or (env, agent) not in symbolic:
+                continue
+            v, d, lo, hi = compare(rgb[(env, agent)], symbolic[(env, agent)])
+            v = {"ahead": "higher", "behind": "lower"}.get(v, v)
+            read = v if math.isnan(d) else f"{v} ({d:+.3f}" + (f" [{lo:+.3f}, {hi:+.3f}])" if not math.isnan(lo) else ")")
+            rows.append(f"| {env} | {agent} | {mean(symbolic[(env, agent)])} | {mean(rgb[(env, agent)])} | {read} |")
+    return rows
+
+
 def _all_ahead(got: list[str]) -> str:
     """The verdict of a claim that ELSLLM is ahead in every one of these comparisons."""
     if not got or "not run" in got:
@@ -504,11 +526,16 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
             "both ablations).")
     if "fig6rgb" in claims:
-        finals = section("fig6rgb")
-        rows, _ = _pairwise(finals, EXPERIMENTS["fig6rgb"].envs[budget], "elsllm", ["ppo", "helm"])
+        rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
+        finals, symbolic = section("fig6rgb"), section("fig6")
+        rows, _ = _pairwise(finals, rgb_envs, "elsllm", ["ppo", "helm"])
+        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", ["ppo", "helm"])
         lines += ["### The RGB partial view (not a claim of the seed: its own observation, issue 14)", "",
                   "ELSLLM against PPO and HELM on the 56x56 RGB view, where the CNN's encoding is weaker:", "",
-                  *rows, ""]
+                  *rows, "", "The same comparisons on the symbolic view (Figure 6's runs):", "", *rows_symbolic, "",
+                  ("Each agent's final return on the two views (mean over seeds), and the RGB view against the "
+                   "symbolic one (higher or lower when the interval of the difference excludes 0 and it is at "
+                   f"least {PRACTICAL_MARGIN}):"), "", *_view_rows(finals, symbolic, rgb_envs, rgb_agents), ""]
     if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}

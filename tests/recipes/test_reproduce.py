@@ -161,6 +161,27 @@ def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_pa
     assert "### The RGB partial view" in reproduce.write_report("cpu", out, ["fig5"]).read_text()
 
 
+def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
+    import json
+
+    reproduce = _module()
+    out = tmp_path / "out"
+    finals = {("fig6", "ppo"): [0.96, 0.95, 0.97], ("fig6rgb", "ppo"): [0.50, 0.40, 0.45],
+              ("fig6", "elsllm"): [0.96, 0.96, 0.95], ("fig6rgb", "elsllm"): [0.95, 0.96, 0.96]}
+    for (exp, agent), values in finals.items():
+        for seed, value in enumerate(values):
+            run = out / exp / f"{agent}_DoorKey-5x5_s{seed}"
+            run.mkdir(parents=True)
+            (run / "summary.json").write_text(json.dumps({"env": "DoorKey-5x5", "agent": agent, "final_return": value}))
+    report = reproduce.write_report("cpu", out, ["fig6rgb"]).read_text()
+    section = report.split("### The RGB partial view")[1]
+    assert "| DoorKey-5x5 | ahead (+0.507" in section  # ELSLLM vs PPO on RGB, then on the symbolic view:
+    assert "| DoorKey-5x5 | level (-0.003" in section.split("on the symbolic view")[1]
+    assert "| DoorKey-5x5 | ppo | 0.960 (3) | 0.450 (3) | lower (-0.510" in section
+    assert "| DoorKey-5x5 | elsllm | 0.957 (3) | 0.957 (3) | level (+0.000" in section
+    assert "| Unlock | ppo |" not in section and "| DoorKey-5x5 | helm |" not in section  # run on one view or none
+
+
 @pytest.mark.procgen
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
     res = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "smoke", "--root", str(tmp_path)],
