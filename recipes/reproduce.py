@@ -328,6 +328,13 @@ def _verdict_lines(title: str, claim: str, verdict: str, evidence: list[str]) ->
     return [f"### {title}", "", f"**Seed's claim.** {claim}", "", f"**Verdict: {verdict}.**", "", *evidence, ""]
 
 
+def _cell(verdict: str, diff: float, low: float, high: float) -> str:
+    """A table cell of :func:`compare`'s result: ``level (+0.002 [-0.002, +0.006])``."""
+    if math.isnan(diff):
+        return verdict
+    return f"{verdict} ({diff:+.3f}" + (f" [{low:+.3f}, {high:+.3f}])" if not math.isnan(low) else ")")
+
+
 def _pairwise(finals, envs, agent, others) -> tuple[list[str], dict[str, dict[str, str]]]:
     rows = ["| task | " + " | ".join(f"{agent} vs {o}" for o in others) + " |",
             "| --- | " + " | ".join("---" for _ in others) + " |"]
@@ -341,10 +348,7 @@ def _pairwise(finals, envs, agent, others) -> tuple[list[str], dict[str, dict[st
                 continue
             v, d, lo, hi = compare(finals[(env, agent)], finals[(env, o)])
             verdicts.setdefault(env, {})[o] = v
-            if math.isnan(d):
-                cells.append(v)
-            else:
-                cells.append(f"{v} ({d:+.3f}" + (f" [{lo:+.3f}, {hi:+.3f}])" if not math.isnan(lo) else ")"))
+            cells.append(_cell(v, d, lo, hi))
         rows.append(f"| {env} | " + " | ".join(cells) + " |")
     return rows, verdicts
 
@@ -365,8 +369,7 @@ def _view_rows(rgb, symbolic, envs: list[str], agents: list[str]) -> list[str]:
             if (env, agent) not in rgb or (env, agent) not in symbolic:
                 continue
             v, d, lo, hi = compare(rgb[(env, agent)], symbolic[(env, agent)])
-            v = {"ahead": "higher", "behind": "lower"}.get(v, v)
-            read = v if math.isnan(d) else f"{v} ({d:+.3f}" + (f" [{lo:+.3f}, {hi:+.3f}])" if not math.isnan(lo) else ")")
+            read = _cell({"ahead": "higher", "behind": "lower"}.get(v, v), d, lo, hi)
             rows.append(f"| {env} | {agent} | {mean(symbolic[(env, agent)])} | {mean(rgb[(env, agent)])} | {read} |")
     return rows
 
