@@ -530,9 +530,10 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "both ablations).")
     if "fig6rgb" in claims:
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
+        baselines = [a for a in rgb_agents if a != "elsllm"]
         finals, symbolic = section("fig6rgb"), section("fig6")
-        rows, _ = _pairwise(finals, rgb_envs, "elsllm", ["ppo", "helm"])
-        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", ["ppo", "helm"])
+        rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines)
+        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines)
         lines += ["### The RGB partial view (not a claim of the seed: its own observation, issue 14)", "",
                   "ELSLLM against PPO and HELM on the 56x56 RGB view, where the CNN's encoding is weaker:", "",
                   *rows, "", "The same comparisons on the symbolic view (Figure 6's runs):", "", *rows_symbolic, "",
