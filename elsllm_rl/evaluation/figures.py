@@ -8,7 +8,9 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from elsllm_rl.evaluation.plots import (
+    AGENT_NAMES,
     _frames_formatter,
+    agent_name,
     read_metrics,
     save_figure,
     smoothed_curve,
@@ -22,22 +24,6 @@ TASK_ABBREVIATIONS = {
     "DoorKey-5x5": "DK5", "DoorKey-6x6": "DK6", "Dynamic-Obstacles-Random-6x6": "DOR", "FourRooms": "FR",
     "KeyCorridorS3R1": "KC", "RedBlueDoors-6x6": "RBD", "Unlock": "Unlock",
 }
-
-#: the agents' names as the seed writes them (legends and bar labels; runs keep the registry's names)
-AGENT_NAMES = {
-    "ppo": "PPO", "lstm_ppo": "LSTM-PPO", "dtqn": "DTQN", "helm": "HELM", "elsllm": "ELSLLM",
-    "elsllm_train_input": "ELSLLM-TrainInput", "elsllm_train_llm": "ELSLLM-TrainLLM",
-}
-
-
-def agent_name(agent: str) -> str:
-    """The seed's name of a registered agent (``"lstm_ppo"`` -> ``"LSTM-PPO"``); others unchanged.
-
-    Examples:
-        >>> agent_name("elsllm_train_llm"), agent_name("my_agent")
-        ('ELSLLM-TrainLLM', 'my_agent')
-    """
-    return AGENT_NAMES.get(agent, agent)
 
 
 def metric_curve(run_dir: str | pathlib.Path, grid: np.ndarray, key: str = "episode_return",

@@ -8,7 +8,24 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["plot_runs", "read_metrics"]
+__all__ = ["AGENT_NAMES", "agent_name", "plot_runs", "read_metrics"]
+
+#: the agents' names as the seed writes them (legends and bar labels; runs keep the registry's names)
+AGENT_NAMES = {
+    "ppo": "PPO", "lstm_ppo": "LSTM-PPO", "dtqn": "DTQN", "helm": "HELM", "elsllm": "ELSLLM",
+    "elsllm_train_input": "ELSLLM-TrainInput", "elsllm_train_llm": "ELSLLM-TrainLLM",
+}
+
+
+def agent_name(agent: str) -> str:
+    """The seed's name of a registered agent (``"lstm_ppo"`` -> ``"LSTM-PPO"``); others unchanged.
+
+    Examples:
+        >>> agent_name("elsllm_train_llm"), agent_name("my_agent")
+        ('ELSLLM-TrainLLM', 'my_agent')
+    """
+    return AGENT_NAMES.get(agent, agent)
+
 
 _PANELS = (("episode_return", "episode return"), ("episode_length", "episode length"), ("success_rate", "success rate"))
 
@@ -31,7 +48,7 @@ def _label(run_dir: pathlib.Path, label_by: str | None = None) -> str:
     summary = run_dir / "summary.json"
     if summary.is_file():
         s = json.loads(summary.read_text())
-        label = f"{s.get('agent')} {s.get('env')}"
+        label = f"{agent_name(str(s.get('agent')))} {s.get('env')}"
     else:
         label = run_dir.name.rsplit("_s", 1)[0]
     if label_by is not None:

@@ -56,7 +56,7 @@ def test_plot_py(tmp_path):
     assert missing.returncode == 2 and "not a run directory" in missing.stderr
     from elsllm_rl.evaluation.plots import _label
 
-    assert _label(tmp_path / "r", "collector") == "ppo DoorKey-5x5 collector=local"
+    assert _label(tmp_path / "r", "collector") == "PPO DoorKey-5x5 collector=local"
 
 
 def test_sweep_runs_every_configuration_and_picks_the_best_auc(tmp_path):
