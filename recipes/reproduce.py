@@ -23,7 +23,8 @@ runs on the GPU where there is one (``device=auto``); ``cpu`` what fits this 2-c
 (the hours the dry run states); ``smoke`` a few hundred frames per run with the tiny LM (CI
 runs it). Every agent runs at its tuned settings
 (``settings=tuned``: recipes/configs/tuned.yaml, from the tuning sweep) where the sweep has
-chosen them, HELM's per-task settings otherwise. The runs go through the study runner
+chosen them (Figure 8's two ablations take ELSLLM's choice: ``same_as: elsllm``), HELM's
+per-task settings otherwise. The runs go through the study runner
 (``recipes/study.py``), task by task in one pool (``--jobs 2`` runs two at a time): a run
 finished in the run directories, or committed under the output folder by an earlier report,
 is skipped, and a stopped one resumes. Each experiment's table and figure are written by

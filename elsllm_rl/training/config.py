@@ -113,18 +113,37 @@ def load_config(
         agent = parsed.get("agent", cfg["agent"])
         tuned = (yaml.safe_load((config_dir / "tuned.yaml").read_text()) or {}) if (
             config_dir / "tuned.yaml").is_file() else {}
-        if agent not in tuned:
-            raise ValueError(
-                f"settings=tuned: recipes/configs/tuned.yaml has no settings for agent {agent!r} yet "
-                f"(tuned: {', '.join(tuned) or 'none'}); run recipes/study.py sweep, or use settings=helm"
-            )
-        for key, value in (tuned[agent].get("settings") or {}).items():
+        entry = _tuned_entry(tuned, agent)
+        for key, value in (entry.get("settings") or {}).items():
             if key not in cfg:
                 raise ValueError(f"tuned.yaml sets unknown key {key!r} for {agent}")
             cfg[key] = value
     cfg.update(parsed)
     _validate(cfg)
     return cfg
+
+
+def _tuned_entry(tuned: dict, agent: str) -> dict:
+    """``agent``'s entry of ``tuned.yaml``, following ``same_as: <agent>`` (an agent that was
+    not swept and takes another's choice, such as ELSLLM's ablations taking ELSLLM's)."""
+    seen = [agent]
+    while True:
+        if agent not in tuned:
+            via = f" (reached by same_as from {seen[0]!r})" if len(seen) > 1 else ""
+            raise ValueError(
+                f"settings=tuned: recipes/configs/tuned.yaml has no settings for agent {agent!r} yet{via} "
+                f"(tuned: {', '.join(tuned) or 'none'}); run recipes/study.py sweep, or use settings=helm"
+            )
+        entry = tuned[agent] or {}
+        target = entry.get("same_as")
+        if target is None:
+            return entry
+        if target in seen:
+            raise ValueError(f"tuned.yaml: same_as loops ({' -> '.join([*seen, target])})")
+        if "settings" in entry:
+            raise ValueError(f"tuned.yaml: the entry of {agent!r} has both same_as and settings; keep one")
+        seen.append(target)
+        agent = target
 
 
 def _is_number(x) -> bool:

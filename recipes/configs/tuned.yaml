@@ -43,3 +43,9 @@ dtqn:
     dtqn_updates_per_step: 0.0625
     dtqn_prefill: 5000
     dtqn_eps_fraction: 0.3
+# Not swept: ELSLLM's two ablations (Figure 8) take ELSLLM's choice, so that they differ from
+# it only in the memory path that each ablates.
+elsllm_train_input:
+  same_as: elsllm
+elsllm_train_llm:
+  same_as: elsllm

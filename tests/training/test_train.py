@@ -225,3 +225,37 @@ def test_settings_tuned_applies_the_sweeps_choice_for_the_agent(tmp_path):
     assert load_config(["agent=ppo", "settings=tuned", "lr=1e-3"], config_dir=configs)["lr"] == 1e-3
     with pytest.raises(ValueError, match="settings must be one of helm, tuned"):
         load_config(["settings=best"], config_dir=configs)
+
+
+def test_settings_tuned_follows_same_as_to_another_agents_choice(tmp_path):
+    import shutil
+
+    import yaml
+
+    from elsllm_rl.training.config import DEFAULT_CONFIG_DIR
+
+    configs = tmp_path / "configs"
+    shutil.copytree(DEFAULT_CONFIG_DIR, configs)
+    entries = {"elsllm": {"configuration": "common", "settings": {"lr": 7e-4, "epochs": 4}},
+               "elsllm_train_input": {"same_as": "elsllm"}}
+    (configs / "tuned.yaml").write_text(yaml.safe_dump(entries))
+    ablation = load_config(["agent=elsllm_train_input", "env=Unlock", "settings=tuned"], config_dir=configs)
+    assert (ablation["lr"], ablation["epochs"]) == (7e-4, 4)  # ELSLLM's choice, not HELM's Unlock lr 3e-4
+    assert load_config(["agent=elsllm_train_input", "env=Unlock"], config_dir=configs)["lr"] == 3.0e-4
+    entries["elsllm_train_llm"] = {"same_as": "ppo"}  # ppo has no entry
+    (configs / "tuned.yaml").write_text(yaml.safe_dump(entries))
+    with pytest.raises(ValueError, match="no settings for agent 'ppo' yet \\(reached by same_as from 'elsllm_train_llm'"):
+        load_config(["agent=elsllm_train_llm", "settings=tuned"], config_dir=configs)
+    entries.update(ppo={"same_as": "elsllm_train_llm"})
+    (configs / "tuned.yaml").write_text(yaml.safe_dump(entries))
+    with pytest.raises(ValueError, match="same_as loops \\(elsllm_train_llm -> ppo -> elsllm_train_llm\\)"):
+        load_config(["agent=elsllm_train_llm", "settings=tuned"], config_dir=configs)
+
+
+def test_the_ablations_take_elsllms_tuned_settings():
+    """The committed tuned.yaml: Figure 8's ablations run at ELSLLM's sweep choice."""
+    keys = ["rollout_len", "epochs", "minibatches", "lr", "gae_lambda", "ent_coef"]
+    elsllm = load_config(["agent=elsllm", "env=Unlock", "settings=tuned"])
+    for agent in ("elsllm_train_input", "elsllm_train_llm"):
+        cfg = load_config([f"agent={agent}", "env=Unlock", "settings=tuned"])
+        assert [cfg[k] for k in keys] == [elsllm[k] for k in keys], agent
