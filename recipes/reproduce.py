@@ -529,6 +529,9 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "Figure 8: ELSLLM ahead of TrainInput and TrainLLM on Unlock",
             "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
             "both ablations).")
+        settings = ("All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
+                    "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
+        lines[-1:-1] = ["", settings]
     if "fig6rgb" in claims:
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]

@@ -148,6 +148,8 @@ def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path,
     reproduce.run_experiments("paper", ["fig8"], tmp_path / "runs", tmp_path / "out", 1, ["device=cpu"])
     for _, cmd in seen["todo"]:  # the paper's budget takes a GPU where there is one; the user's word wins
         assert cmd.index("device=auto") < cmd.index("device=cpu")
+        assert "settings=tuned" in cmd  # the ablations at ELSLLM's sweep choice (tuned.yaml same_as), as ELSLLM
+    assert len(seen["todo"]) == 9
 
 
 def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_path):
