@@ -164,8 +164,11 @@ def obs_mode_of(overrides: list[str]) -> str | None:
 
 def measured_fps() -> dict[tuple[str, str], float]:
     """Median training frames/s of each (agent, env family) over the runs committed under
-    docs/results (this machine, one torch thread beside a second run): the dry run's clock."""
-    fps: dict[tuple[str, str], list[float]] = {}
+    docs/results (this machine, one torch thread beside a second run): the dry run's clock.
+    Where an agent has runs at the settings the grids give it (``tuned`` for a swept agent),
+    only those count: PPO's rollout and epochs set its cost, the ablations' most of all."""
+    tuned = tuned_agents()
+    fps: dict[tuple[str, str], dict[bool, list[float]]] = {}
     for path in (ROOT / "docs" / "results").rglob("metrics.csv"):
         config = path.parent / "config.json"
         if not config.is_file():
@@ -174,9 +177,12 @@ def measured_fps() -> dict[tuple[str, str], float]:
         with open(path) as f:
             rows = [r for r in csv.DictReader(f) if r.get("fps")]
         if len(rows) > 3:
-            key = (cfg.get("agent"), family(str(cfg.get("env")), (cfg.get("env_options") or {}).get("obs_mode")))
-            fps.setdefault(key, []).append(statistics.median(float(r["fps"]) for r in rows[2:]))
-    return {k: statistics.median(v) for k, v in fps.items()}
+            agent = cfg.get("agent")
+            key = (agent, family(str(cfg.get("env")), (cfg.get("env_options") or {}).get("obs_mode")))
+            as_grid = (cfg.get("settings", "helm") == "tuned") == (agent in tuned)
+            fps.setdefault(key, {}).setdefault(as_grid, []).append(
+                statistics.median(float(r["fps"]) for r in rows[2:]))
+    return {k: statistics.median(v.get(True) or v[False]) for k, v in fps.items()}
 
 
 def plan(budget: str, only: list[str]) -> list[tuple[str, str, str, int, int]]:

@@ -126,6 +126,31 @@ def test_the_dry_run_clocks_randommaze_by_its_own_runs_once_committed(capsys, mo
     assert float(row.split()[-1]) == 1.0
 
 
+def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path, monkeypatch):
+    import json
+
+    reproduce = _module()
+    monkeypatch.setattr(reproduce, "ROOT", tmp_path)
+    monkeypatch.setattr(reproduce, "tuned_agents", lambda: {"ppo", "elsllm_train_input"})
+
+    def commit(name, agent, settings, fps):
+        run = tmp_path / "docs" / "results" / name
+        run.mkdir(parents=True)
+        cfg = {"agent": agent, "env": "Unlock", "env_options": {"obs_mode": "symbolic"}}
+        (run / "config.json").write_text(json.dumps(cfg if settings is None else {**cfg, "settings": settings}))
+        (run / "metrics.csv").write_text("iteration,fps\n" + "".join(f"{i},{fps}\n" for i in range(6)))
+
+    commit("old_a", "elsllm_train_input", None, 40.0)  # before settings= existed: HELM's
+    commit("old_b", "elsllm_train_input", "helm", 50.0)
+    commit("old_c", "dtqn", "helm", 70.0)
+    assert reproduce.measured_fps()[("elsllm_train_input", "grid")] == 45.0  # none at the grid's settings yet
+    commit("new", "elsllm_train_input", "tuned", 120.0)
+    commit("ppo_helm", "ppo", "helm", 900.0)
+    fps = reproduce.measured_fps()
+    assert fps[("elsllm_train_input", "grid")] == 120.0  # only the run at the settings the grid gives it
+    assert fps[("ppo", "grid")] == 900.0 and fps[("dtqn", "grid")] == 70.0  # otherwise every run counts
+
+
 def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path, monkeypatch):
     reproduce = _module()
     seen = {}
