@@ -408,7 +408,8 @@ def sweep_report(args) -> int:
         tuned = (yaml.safe_load(tuned_path.read_text()) or {}) if tuned_path.is_file() else {}
         tuned.update(chosen)
         header = ("# The tuning sweep's choice per agent (written by recipes/study.py sweep report --apply;\n"
-                  "# train.py applies an agent's entry with settings=tuned). Sweep: docs/results/sweep.\n")
+                  "# train.py applies an agent's entry with settings=tuned). Sweep: docs/results/sweep.\n"
+                  "# An entry `same_as: <agent>` (the ablations') takes that agent's choice.\n")
         tuned_path.write_text(header + yaml.safe_dump(tuned, sort_keys=False))
         print(f"applied the choices of {', '.join(chosen) or 'no agent'} to {tuned_path}")
     with (out / "sweep.csv").open("w", newline="") as f:
