@@ -179,7 +179,7 @@ def measured_fps() -> dict[tuple[str, str], float]:
         if len(rows) > 3:
             agent = cfg.get("agent")
             key = (agent, family(str(cfg.get("env")), (cfg.get("env_options") or {}).get("obs_mode")))
-            as_grid = (cfg.get("settings", "helm") == "tuned") == (agent in tuned)
+            as_grid = cfg.get("settings", "helm") == grid_settings(agent, tuned)
             fps.setdefault(key, {}).setdefault(as_grid, []).append(
                 statistics.median(float(r["fps"]) for r in rows[2:]))
     return {k: statistics.median(v.get(True) or v[False]) for k, v in fps.items()}
@@ -258,6 +258,12 @@ def tuned_agents() -> set[str]:
     return set(yaml.safe_load(path.read_text()) or {}) if path.is_file() else set()
 
 
+def grid_settings(agent: str, tuned: set[str]) -> str:
+    """The ``settings=`` the grids give ``agent``: the sweep's where it has chosen them
+    (``tuned``), HELM's per-task settings otherwise."""
+    return "tuned" if agent in tuned else "helm"
+
+
 def run_experiments(budget: str, only: list[str], root: pathlib.Path, out: pathlib.Path, jobs: int,
                     extra: list[str]) -> int:
     """Runs every experiment's grid through one pool of ``jobs`` train.py processes, in task
@@ -271,8 +277,7 @@ def run_experiments(budget: str, only: list[str], root: pathlib.Path, out: pathl
         for env in exp.envs[budget]:
             for seed in seeds_for(budget):
                 for agent in exp.agents:
-                    # the sweep's settings where it has chosen them, HELM's per-task settings otherwise
-                    settings = "tuned" if agent in tuned else "helm"
+                    settings = grid_settings(agent, tuned)
                     # the paper's budgets are GPU work: its runs take the GPU where there is one
                     overrides = [*exp.overrides, f"settings={settings}", *(SMOKE if budget == "smoke" else []),
                                  *(["device=auto"] if budget == "paper" else []), *extra]
@@ -391,12 +396,12 @@ def _all_ahead(got: list[str]) -> str:
 
 
 def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
-                 decisive: list[str] | None = None) -> list[str]:
+                 decisive: list[str] | None = None, note: str | None = None) -> list[str]:
     """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
-    verdict over the ``decisive`` tasks (all of ``envs`` by default)."""
+    verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table."""
     rows, v = _pairwise(finals, envs, "elsllm", others)
     got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
-    return _verdict_lines(title, claim, _all_ahead(got), rows)
+    return _verdict_lines(title, claim, _all_ahead(got), rows + (["", note] if note else []))
 
 
 def _against_seed(mean: float, low: float, high: float, seed: float, lower_is_better: bool = False) -> str:
@@ -534,10 +539,9 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],
             "Figure 8: ELSLLM ahead of TrainInput and TrainLLM on Unlock",
             "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
-            "both ablations).")
-        settings = ("All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
-                    "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
-        lines[-1:-1] = ["", settings]
+            "both ablations).",
+            note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
+                 "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
     if "fig6rgb" in claims:
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]
