@@ -652,7 +652,9 @@ def main(argv: list[str]) -> int:
         return code
     for name in sorted({DERIVED.get(n, n) for n in only}):
         if any((root / name).glob("*/summary.json")) or any((out / name).glob("*/summary.json")):
-            study.main(["report", "--root", str(root / name), "--out", str(out / name)])
+            # the figure's title says the budget (Figure 7's cpu budget is 1/500 of the seed's frames)
+            study.main(["report", "--root", str(root / name), "--out", str(out / name),
+                        "--title", f"{EXPERIMENTS[name].title}, {args.budget} budget"])
     if "table2" in only:
         value_error_table(args.budget, root, out, args.episodes or (4 if args.budget == "smoke" else 100))
     # the cpu and paper budgets' verdicts are the project's: docs/results/REPORT.md

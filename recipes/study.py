@@ -239,7 +239,7 @@ def report(args) -> int:
         if agent != "dtqn":
             per_iteration.setdefault(env, int(c["num_envs"]) * int(c["rollout_len"]))
     frames = ", ".join(sorted({f"{min(r['frames'] for r in runs) // 1000}k" for runs in finals.values()}))
-    plot_task_grid(grid_runs, out / "figure.png", title=f"{out.name}: {frames} frames per run",
+    plot_task_grid(grid_runs, out / "figure.png", title=f"{args.title or out.name}: {frames} frames per run",
                    frames_per_iteration=per_iteration)
     lines += [_cpu_time_line("CPU time of these runs", seconds), "", "![all tasks](figure.png)", ""]
     if "RandomMaze" in grid_runs:  # the seed's Figure 5: reward as exp(R), episode length, success rate
@@ -444,6 +444,8 @@ def main(argv: list[str]) -> int:
     p_rep.add_argument("--root", required=True)
     p_rep.add_argument("--out", required=True)
     p_rep.add_argument("--threshold", type=float, default=0.8, help="return for the frames-to-return column")
+    p_rep.add_argument("--title", default=None, help="the figure's title, before its frames per run (default: "
+                       "the --out folder's name)")
     p_sweep = sub.add_parser("sweep", help="the tuning sweep of recipes/configs/sweep.yaml")
     sweep_sub = p_sweep.add_subparsers(dest="sweep_command", required=True)
     p_srun = sweep_sub.add_parser("run", help="run the sweep's grid (resumable)")

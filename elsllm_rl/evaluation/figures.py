@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import textwrap
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
@@ -89,8 +90,9 @@ def _finish(fig, axes, n_agents: int, title: str | None, out: str | pathlib.Path
     if handles:
         fig.legend(handles, [label.split(" (")[0] for label in labels], loc="upper center", ncol=n_agents,
                    fontsize=8, bbox_to_anchor=(0.5, 1.0))
-    if title:
-        fig.suptitle(title, fontsize=9, y=0.95)
+    if title:  # wrapped to the figure's width (about 16 characters an inch at this size)
+        width = fig.get_size_inches()[0]
+        fig.suptitle(textwrap.fill(title, width=max(20, int(width * 16))), fontsize=9, y=0.95)
     fig.tight_layout(rect=(0, 0, 1, 0.92))
     return save_figure(fig, out)
 
@@ -120,7 +122,9 @@ def plot_task_grid(
     tasks = list(runs)
     agents = sorted({a for per_task in runs.values() for a in per_task})
     colours = {a: f"C{i}" for i, a in enumerate(agents)}
-    fig, axes = plt.subplots(2, len(tasks), figsize=(3.3 * len(tasks), 5.6), squeeze=False)
+    # wide enough for the one-row legend of every agent when there are few tasks
+    width = max(3.3 * len(tasks), 2.2 * len(agents))
+    fig, axes = plt.subplots(2, len(tasks), figsize=(width, 5.6), squeeze=False)
     for col, task in enumerate(tasks):
         top, bottom = axes[0, col], axes[1, col]
         present = [a for a in agents if runs[task].get(a)]

@@ -177,6 +177,21 @@ def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path,
     assert len(seen["todo"]) == 9
 
 
+def test_each_figure_title_states_its_budget(tmp_path, monkeypatch):
+    reproduce = _module()
+    calls = []
+    monkeypatch.setattr(reproduce.study, "main", lambda argv: calls.append(argv) or 0)
+    monkeypatch.setattr(reproduce, "write_report", lambda *args, **kwargs: None)
+    run = tmp_path / "runs" / "fig7" / "ppo_procgen-maze_s0"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text('{"frames": 50000}')
+    assert reproduce.main(["--budget", "cpu", "--only", "fig7,fig8", "--report-only", "--root",
+                           str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
+    assert len(calls) == 1  # fig8 has no runs here: no report for it
+    argv = calls[0]
+    assert argv[:1] == ["report"] and argv[argv.index("--title") + 1] == "Figure 7: Procgen (memory mode), cpu budget"
+
+
 def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_path):
     reproduce = _module()
     out = tmp_path / "out"
