@@ -533,7 +533,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "Figure 7: ELSLLM ahead on Dodgeball and Miner; every method fails on Caveflyer",
             "On the Dodgeball and Miner tasks, ELSLLM exhibits clear advantages ... All four methods fail ... in "
             "the Caveflyer task.",
-            decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")])
+            decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
+            note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.")
     if "fig8" in claims:
         lines += _ahead_claim(
             section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],
