@@ -302,6 +302,20 @@ def _finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
     return out
 
 
+def _aucs(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
+    """Each run's area under its return curve (``return_auc``: the frame-weighted mean
+    return over the run) per (env, agent), from the ``metrics.csv`` beside each summary."""
+    from elsllm_rl.evaluation import read_metrics, return_auc
+
+    out: dict[tuple[str, str], list[float]] = {}
+    for path in sorted(results.glob("*/summary.json")):
+        s = json.loads(path.read_text())
+        if (path.parent / "metrics.csv").is_file():
+            auc = return_auc(read_metrics(path.parent), int(s["frames"]))
+            out.setdefault((s["env"], s["agent"]), []).append(auc)
+    return out
+
+
 #: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's
 #: 0-1 return (1 - 0.9 steps / max_steps) about 3 steps of episode length, which is what
 #: separates agents that all solve a task; a bootstrap over 3 seeds is narrow, and without
@@ -543,6 +557,11 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "both ablations).",
             note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
                  "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
+        # the seed's Figure 8 is curves: how early each variant learns, beside the verdict's final return
+        aucs = _aucs(out / "fig8") if (out / "fig8").is_dir() else {}
+        rows, _ = _pairwise(aucs, ["Unlock"], "elsllm", ["elsllm_train_input", "elsllm_train_llm"])
+        lines += ["The area under the return curve (the frame-weighted mean return over each run, which rewards "
+                  "learning early; not part of the verdict above), by the same rule:", "", *rows, ""]
     if "fig6rgb" in claims:
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]

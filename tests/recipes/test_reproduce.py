@@ -224,6 +224,31 @@ def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
     assert "| Unlock | ppo |" not in section and "| DoorKey-5x5 | helm |" not in section  # run on one view or none
 
 
+def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path):
+    import json
+
+    reproduce = _module()
+    out = tmp_path / "out"
+    # every variant ends at 0.95; ELSLLM gets there after 1,000 frames, TrainLLM after 3,000
+    first = {"elsllm": 1, "elsllm_train_input": 1, "elsllm_train_llm": 3}
+    for agent, late in first.items():
+        for seed in range(3):
+            run = out / "fig8" / f"{agent}_Unlock_s{seed}"
+            run.mkdir(parents=True)
+            (run / "summary.json").write_text(json.dumps({"env": "Unlock", "agent": agent, "frames": 4000,
+                                                          "final_return": 0.95}))
+            rows = [f"{i},{1000 * (i + 1)},100,{0.0 if i < late else 0.95 - 0.01 * seed},10,1,4"
+                    for i in range(4)]
+            (run / "metrics.csv").write_text("iteration,frames,fps,episode_return,episode_length,success_rate,"
+                                             "episodes\n" + "\n".join(rows) + "\n")
+    section = reproduce.write_report("cpu", out, ["fig8"]).read_text().split("### Figure 8")[1]
+    verdict_rows, auc_rows = section.split("The area under the return curve")
+    assert "| Unlock | level (+0.000" in verdict_rows  # the verdict: the same final return
+    assert "not part of the verdict" in auc_rows
+    # the AUC: ELSLLM level with TrainInput (the same curve), ahead of TrainLLM (half of it at 0 instead of a quarter)
+    assert "| Unlock | level (+0.000" in auc_rows and "ahead (+0.47" in auc_rows
+
+
 @pytest.mark.procgen
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
     res = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "smoke", "--root", str(tmp_path)],
