@@ -560,8 +560,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         # the seed's Figure 8 is curves: how early each variant learns, beside the verdict's final return
         aucs = _aucs(out / "fig8") if (out / "fig8").is_dir() else {}
         rows, _ = _pairwise(aucs, ["Unlock"], "elsllm", ["elsllm_train_input", "elsllm_train_llm"])
-        lines += ["The area under the return curve (the frame-weighted mean return over each run, which rewards "
-                  "learning early; not part of the verdict above), by the same rule:", "", *rows, ""]
+        lines += [("The area under the return curve (the frame-weighted mean return over each run, which rewards "
+                   "learning early; not part of the verdict above), by the same rule:"), "", *rows, ""]
     if "fig6rgb" in claims:
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]
