@@ -36,6 +36,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import pathlib
 import re
 import statistics
@@ -596,7 +597,10 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "holds" if order_here[0] == "elsllm" else "does not hold",
             [*rows, "", (f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; the seed's: "
                          f"{', '.join(order_seed)}.")])
-    path.write_text("\n".join(lines) + "\n")
+    # whole or not at all: two reproduce commands (fig7 and fig8 in two shells) may write it at once
+    partial = path.with_name(f".{path.name}.{os.getpid()}")
+    partial.write_text("\n".join(lines) + "\n")
+    os.replace(partial, path)
     print(f"wrote {path}")
     return path
 

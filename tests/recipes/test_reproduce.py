@@ -201,6 +201,7 @@ def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_pa
     assert "**Verdict: inconclusive at this budget (not run)" in report and "### The RGB partial view" not in report
     (out / "fig6rgb").mkdir()  # the opt-in section appears once its results are there
     assert "### The RGB partial view" in reproduce.write_report("cpu", out, ["fig5"]).read_text()
+    assert [p.name for p in out.iterdir() if p.is_file()] == ["REPORT.md"]  # written whole: no partial file left
 
 
 def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
