@@ -246,7 +246,7 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
     verdict_rows, auc_rows = section.split("The area under the return curve")
     assert "| Unlock | level (+0.000" in verdict_rows  # the verdict: the same final return
     assert "not part of the verdict" in auc_rows
-    # the AUC: ELSLLM level with TrainInput (the same curve), ahead of TrainLLM (half of it at 0 instead of a quarter)
+    # the AUC: ELSLLM level with TrainInput (the same curve), ahead of TrainLLM (three quarters of its curve at 0, against a quarter)
     assert "| Unlock | level (+0.000" in auc_rows and "ahead (+0.47" in auc_rows
 
 
