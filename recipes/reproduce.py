@@ -494,8 +494,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                      f"{len(seeds_for(budget))} | [{prefix}{name}/]({prefix}{name}/README.md) |")
     lines.append("")
 
-    def section(name):
-        return _finals(out / name) if (out / name).is_dir() else {}
+    def section(name, read=_finals):
+        return read(out / name) if (out / name).is_dir() else {}
 
     if "fig6" in claims or "table1" in claims:
         finals = section("fig6")
@@ -559,8 +559,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
                  "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
         # the seed's Figure 8 is curves: how early each variant learns, beside the verdict's final return
-        aucs = _aucs(out / "fig8") if (out / "fig8").is_dir() else {}
-        rows, _ = _pairwise(aucs, ["Unlock"], "elsllm", ["elsllm_train_input", "elsllm_train_llm"])
+        rows, _ = _pairwise(section("fig8", _aucs), ["Unlock"], "elsllm", ["elsllm_train_input", "elsllm_train_llm"])
         lines += [("The area under the return curve (the frame-weighted mean return over each run, which rewards "
                    "learning early; not part of the verdict above), by the same rule:"), "", *rows, ""]
     if "fig6rgb" in claims:
