@@ -410,6 +410,27 @@ def _all_ahead(got: list[str]) -> str:
     return "does not hold" if "behind" in got else "inconclusive at this budget"
 
 
+def _means_rows(finals, envs: list[str], agents: list[str]) -> list[str]:
+    """One row per task: each agent's mean final return with its 95% bootstrap interval
+    over seeds (``not run`` where it has no run there)."""
+    from elsllm_rl.evaluation.statistics import bootstrap_ci
+
+    rows = ["| task | " + " | ".join(agents) + " |", "| --- | " + " | ".join("---" for _ in agents) + " |"]
+    for env in envs:
+        cells = []
+        for agent in agents:
+            values = [x for x in finals.get((env, agent), []) if not math.isnan(x)]
+            if (env, agent) not in finals:
+                cells.append("not run")
+            elif not values:
+                cells.append("no episode ended")
+            else:
+                mean, low, high = bootstrap_ci(values)
+                cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}] ({len(values)})")
+        rows.append(f"| {env} | " + " | ".join(cells) + " |")
+    return rows
+
+
 def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
                  decisive: list[str] | None = None, note: str | None = None) -> list[str]:
     """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
@@ -550,6 +571,12 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "the Caveflyer task.",
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
             note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.")
+        # the Caveflyer half of the claim has no threshold in the seed: the returns are shown, not judged
+        lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets). "
+                   "The verdict is on Dodgeball and Miner. The Caveflyer half of the claim (every method "
+                   "fails) is not judged: the seed sets no return below which a method fails, and far short of "
+                   "the seed's budget a low return does not tell failing from not having learned yet."), "",
+                  *_means_rows(section("fig7"), envs, ["ppo", "lstm_ppo", "helm", "elsllm"]), ""]
     if "fig8" in claims:
         lines += _ahead_claim(
             section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],

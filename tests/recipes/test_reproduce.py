@@ -250,6 +250,31 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
     assert "| Unlock | level (+0.000" in auc_rows and "ahead (+0.47" in auc_rows
 
 
+def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
+    import json
+
+    reproduce = _module()
+    out = tmp_path / "out"
+    # ELSLLM ahead on Dodgeball and Miner; on Caveflyer every agent low, HELM not run
+    returns = {"procgen:dodgeball": {"elsllm": 4.0, "ppo": 2.0, "lstm_ppo": 2.0, "helm": 2.0},
+               "procgen:miner": {"elsllm": 5.0, "ppo": 3.0, "lstm_ppo": 3.0, "helm": 3.0},
+               "procgen:caveflyer": {"elsllm": 1.0, "ppo": 1.0, "lstm_ppo": 1.0}}
+    for env, agents in returns.items():
+        for agent, value in agents.items():
+            for seed in range(3):
+                run = out / "fig7" / f"{agent}_{env.replace(':', '-')}_s{seed}"
+                run.mkdir(parents=True)
+                (run / "summary.json").write_text(json.dumps({"env": env, "agent": agent,
+                                                              "final_return": value + 0.1 * seed}))
+    section = reproduce.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
+    assert "**Verdict: holds.**" in section  # Maze and Caveflyer do not decide it
+    assert "| procgen:caveflyer | level (+0.000" in section
+    means = section.split("Each agent's final return")[1]
+    assert "| procgen:miner | 3.10 [3.00, 3.20] (3) | 3.10 [3.00, 3.20] (3) | 3.10 [3.00, 3.20] (3) | 5.10" in means
+    assert "| procgen:caveflyer | 1.10 [1.00, 1.20] (3) | 1.10 [1.00, 1.20] (3) | not run | 1.10" in means
+    assert "| procgen:maze | not run | not run | not run | not run |" in means
+
+
 @pytest.mark.procgen
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
     res = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "smoke", "--root", str(tmp_path)],
