@@ -74,6 +74,7 @@ class Experiment:
     overrides: list[str] = field(default_factory=list)
 
     scale: dict[str, dict[str, float]] = field(default_factory=dict)  # budget -> agent -> frame scale
+    threshold: float = 0.8  # the return of the results table's "frames to return" column
 
     def frames_for(self, env: str, budget: str, agent: str | None = None) -> int:
         value = self.frames[budget]
@@ -112,6 +113,9 @@ EXPERIMENTS = {
     "fig7": Experiment(
         "fig7", "Figure 7: Procgen (memory mode)", {"smoke": ["procgen:maze"], "cpu": PROCGEN, "paper": PROCGEN},
         ["ppo", "lstm_ppo", "helm", "elsllm"], {"smoke": 256, "cpu": 50_000, "paper": 25_000_000},
+        # MiniGrid's 0.8 would be a twelfth of a level here: each of the four games pays 10 for
+        # completing one, so 5 is completing it about half the time
+        threshold=5.0,
     ),
     "fig8": Experiment(
         "fig8", "Figure 8: the ablations on Unlock", {"smoke": ["Unlock"], "cpu": ["Unlock"], "paper": ["Unlock"]},
@@ -704,7 +708,8 @@ def main(argv: list[str]) -> int:
         if any((root / name).glob("*/summary.json")) or any((out / name).glob("*/summary.json")):
             # the figure's title says the budget (Figure 7's cpu budget is 1/500 of the seed's frames)
             study.main(["report", "--root", str(root / name), "--out", str(out / name),
-                        "--title", f"{EXPERIMENTS[name].title}, {args.budget} budget"])
+                        "--title", f"{EXPERIMENTS[name].title}, {args.budget} budget",
+                        "--threshold", f"{EXPERIMENTS[name].threshold:g}"])
     if "table2" in only:
         value_error_table(args.budget, root, out, args.episodes or (4 if args.budget == "smoke" else 100))
     # the cpu and paper budgets' verdicts are the project's: docs/results/REPORT.md

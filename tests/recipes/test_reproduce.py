@@ -177,7 +177,7 @@ def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path,
     assert len(seen["todo"]) == 9
 
 
-def test_each_figure_title_states_its_budget(tmp_path, monkeypatch):
+def test_each_figure_title_states_its_budget_and_procgen_its_own_threshold(tmp_path, monkeypatch):
     reproduce = _module()
     calls = []
     monkeypatch.setattr(reproduce.study, "main", lambda argv: calls.append(argv) or 0)
@@ -190,6 +190,7 @@ def test_each_figure_title_states_its_budget(tmp_path, monkeypatch):
     assert len(calls) == 1  # fig8 has no runs here: no report for it
     argv = calls[0]
     assert argv[:1] == ["report"] and argv[argv.index("--title") + 1] == "Figure 7: Procgen (memory mode), cpu budget"
+    assert argv[argv.index("--threshold") + 1] == "5"  # half a level's 10, not MiniGrid's 0.8
 
 
 def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_path):
