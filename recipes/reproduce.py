@@ -10,7 +10,9 @@ Experiments (``--only``, names as in the seed):
 - ``fig5``: RandomMaze; PPO, LSTM-PPO, ELSLLM.
 - ``fig6``: the seven MiniGrid tasks (symbolic view); PPO, LSTM-PPO, DTQN, HELM, ELSLLM.
 - ``table1``: DTQN's final returns on the fig6 runs.
-- ``fig7``: Procgen maze, miner, caveflyer, dodgeball (memory mode); PPO, LSTM-PPO, HELM, ELSLLM.
+- ``fig7``: Procgen maze, miner, caveflyer, dodgeball (memory mode); PPO, LSTM-PPO, HELM, ELSLLM;
+  and the uniform-random policy's returns on each task (96 episodes, played once and kept
+  in fig7/random_policy.json), the floor the report sets each agent against.
 - ``fig8``: Unlock; ELSLLM, ELSLLM-TrainInput, ELSLLM-TrainLLM.
 - ``table2``: the critic's value MSE on sampled Unlock episodes (``recipes/evaluate.py
   --value-error``) of the fig6 Unlock runs of PPO, LSTM-PPO, HELM and ELSLLM.
@@ -414,14 +416,21 @@ def _all_ahead(got: list[str]) -> str:
     return "does not hold" if "behind" in got else "inconclusive at this budget"
 
 
-def _means_rows(finals, envs: list[str], agents: list[str]) -> list[str]:
+def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, list[float]] | None = None) -> list[str]:
     """One row per task: each agent's mean final return with its 95% bootstrap interval
-    over seeds (``not run`` where it has no run there)."""
+    over seeds (``not run`` where it has no run there); with ``floor`` (episode returns of
+    the random policy per task) a first column of its mean and interval over episodes, and
+    each agent *above*, *below* or *level with* it by :func:`compare`'s rule."""
     from elsllm_rl.evaluation.statistics import bootstrap_ci
 
-    rows = ["| task | " + " | ".join(agents) + " |", "| --- | " + " | ".join("---" for _ in agents) + " |"]
+    head = (["random policy"] if floor is not None else []) + agents
+    rows = ["| task | " + " | ".join(head) + " |", "| --- | " + " | ".join("---" for _ in head) + " |"]
     for env in envs:
         cells = []
+        base = (floor or {}).get(env)
+        if floor is not None:
+            cells.append("not played" if not base else
+                         "{:.2f} [{:.2f}, {:.2f}] ({} episodes)".format(*bootstrap_ci(base), len(base)))
         for agent in agents:
             values = [x for x in finals.get((env, agent), []) if not math.isnan(x)]
             if (env, agent) not in finals:
@@ -430,7 +439,12 @@ def _means_rows(finals, envs: list[str], agents: list[str]) -> list[str]:
                 cells.append("no episode ended")
             else:
                 mean, low, high = bootstrap_ci(values)
-                cells.append(f"{mean:.2f} [{low:.2f}, {high:.2f}] ({len(values)})")
+                cell = f"{mean:.2f} [{low:.2f}, {high:.2f}] ({len(values)})"
+                if base:
+                    v = compare(values, base)[0]
+                    side = {"ahead": "above", "behind": "below", "level": "level with"}.get(v)
+                    cell += f", {side} random" if side else ""
+                cells.append(cell)
         rows.append(f"| {env} | " + " | ".join(cells) + " |")
     return rows
 
@@ -576,11 +590,15 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
             note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.")
         # the Caveflyer half of the claim has no threshold in the seed: the returns are shown, not judged
-        lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets). "
-                   "The verdict is on Dodgeball and Miner. The Caveflyer half of the claim (every method "
-                   "fails) is not judged: the seed sets no return below which a method fails, and far short of "
-                   "the seed's budget a low return does not tell failing from not having learned yet."), "",
-                  *_means_rows(section("fig7"), envs, ["ppo", "lstm_ppo", "helm", "elsllm"]), ""]
+        floor_path = out / "fig7" / "random_policy.json"
+        floor = {e: r["returns"] for e, r in json.loads(floor_path.read_text()).items()} if floor_path.is_file() else {}
+        lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets), beside the uniform-random "
+                   "policy's (over its episodes, on levels apart from the training seeds'): an agent *above random* "
+                   "has learned something by this budget. The verdict is on Dodgeball and Miner. The Caveflyer half "
+                   "of the claim (every method fails) is not judged: the seed sets no return below which a method "
+                   "fails, and far short of the seed's budget a return level with random does not tell failing "
+                   "from not having learned yet."), "",
+                  *_means_rows(section("fig7"), envs, ["ppo", "lstm_ppo", "helm", "elsllm"], floor), ""]
     if "fig8" in claims:
         lines += _ahead_claim(
             section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],
@@ -676,6 +694,39 @@ def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episod
     (target_dir / "value_error.json").write_text(json.dumps(table, indent=2) + "\n")
 
 
+#: episodes of the uniform-random policy per Procgen task (16 envs, 6 each at the cpu budget)
+RANDOM_EPISODES = {"smoke": 2, "cpu": 96, "paper": 96}
+RANDOM_SEED = 1_000_000  # evaluate.py's: levels apart from every training seed's
+
+
+def random_policy_returns(envs: list[str], path: pathlib.Path, episodes: int) -> dict[str, list[float]]:
+    """The episode returns of the uniform-random policy on each of ``envs``: the floor that
+    tells a run that learned something from one that has not, far short of the seed's
+    budget. Kept in the JSON at ``path``; a task already there at this episode count is not
+    played again, so a report on another machine reads the committed numbers."""
+    from torchrl.envs.utils import RandomPolicy
+
+    from elsllm_rl.envs import make_env
+    from elsllm_rl.evaluation.rollouts import run_episodes
+
+    table = json.loads(path.read_text()) if path.is_file() else {}
+    for env_id in envs:
+        if table.get(env_id, {}).get("episodes") == episodes:
+            continue
+        num_envs = max(d for d in range(1, min(16, episodes) + 1) if episodes % d == 0)
+        print(f"[reproduce] the random policy on {env_id}: {episodes} episodes", flush=True)
+        env = make_env(env_id, num_envs=num_envs, seed=RANDOM_SEED, token=False)
+        try:
+            played = run_episodes(env, RandomPolicy(env.action_spec), episodes, greedy=False)
+        finally:
+            env.close()
+        table[env_id] = {"episodes": episodes, "seed": RANDOM_SEED,
+                         "returns": [round(float(x), 6) for x in played["episode_return"]]}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(table, indent=1) + "\n")  # task by task: a stop keeps those played
+    return {env_id: table[env_id]["returns"] for env_id in envs}
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--budget", choices=BUDGETS, required=True)
@@ -710,6 +761,9 @@ def main(argv: list[str]) -> int:
             study.main(["report", "--root", str(root / name), "--out", str(out / name),
                         "--title", f"{EXPERIMENTS[name].title}, {args.budget} budget",
                         "--threshold", f"{EXPERIMENTS[name].threshold:g}"])
+    if "fig7" in only:
+        random_policy_returns(EXPERIMENTS["fig7"].envs[args.budget], out / "fig7" / "random_policy.json",
+                              RANDOM_EPISODES[args.budget])
     if "table2" in only:
         value_error_table(args.budget, root, out, args.episodes or (4 if args.budget == "smoke" else 100))
     # the cpu and paper budgets' verdicts are the project's: docs/results/REPORT.md

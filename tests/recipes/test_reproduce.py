@@ -267,13 +267,36 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
                 run.mkdir(parents=True)
                 (run / "summary.json").write_text(json.dumps({"env": env, "agent": agent,
                                                               "final_return": value + 0.1 * seed}))
+    # the random policy: 0.5 on Miner's episodes, 1.1 on Caveflyer's; not played on Dodgeball
+    (out / "fig7" / "random_policy.json").write_text(json.dumps(
+        {"procgen:miner": {"episodes": 4, "returns": [0.0, 1.0, 0.0, 1.0]},
+         "procgen:caveflyer": {"episodes": 4, "returns": [1.0, 1.2, 1.0, 1.2]}}))
     section = reproduce.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
     assert "**Verdict: holds.**" in section  # Maze and Caveflyer do not decide it
     assert "| procgen:caveflyer | level (+0.000" in section
     means = section.split("Each agent's final return")[1]
-    assert "| procgen:miner | 3.10 [3.00, 3.20] (3) | 3.10 [3.00, 3.20] (3) | 3.10 [3.00, 3.20] (3) | 5.10" in means
-    assert "| procgen:caveflyer | 1.10 [1.00, 1.20] (3) | 1.10 [1.00, 1.20] (3) | not run | 1.10" in means
-    assert "| procgen:maze | not run | not run | not run | not run |" in means
+    assert "| procgen:miner | 0.50 [0.00, 1.00] (4 episodes) | 3.10 [3.00, 3.20] (3), above random |" in means
+    assert "| procgen:caveflyer | 1.10 [1.00, 1.20] (4 episodes) | 1.10 [1.00, 1.20] (3), level with random |" in means
+    assert "| not run | 1.10 [1.00, 1.20] (3), level with random |" in means  # HELM, then ELSLLM on Caveflyer
+    assert "| procgen:dodgeball | not played | 2.10 [2.00, 2.20] (3) |" in means
+    assert "| procgen:maze | not played | not run | not run | not run | not run |" in means
+
+
+def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, monkeypatch):
+    reproduce = _module()
+    path = tmp_path / "fig7" / "random_policy.json"
+    first = reproduce.random_policy_returns(["DoorKey-5x5"], path, 2)
+    assert len(first["DoorKey-5x5"]) == 2 and all(0.0 <= r <= 1.0 for r in first["DoorKey-5x5"])
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("played again")
+
+    from elsllm_rl.evaluation import rollouts
+
+    monkeypatch.setattr(rollouts, "run_episodes", refuse)
+    assert reproduce.random_policy_returns(["DoorKey-5x5"], path, 2) == first  # read back, not played
+    with pytest.raises(AssertionError, match="played again"):
+        reproduce.random_policy_returns(["DoorKey-5x5"], path, 4)  # another episode count is played
 
 
 @pytest.mark.procgen
