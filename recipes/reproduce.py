@@ -704,6 +704,7 @@ def random_policy_returns(envs: list[str], path: pathlib.Path, episodes: int) ->
     tells a run that learned something from one that has not, far short of the seed's
     budget. Kept in the JSON at ``path``; a task already there at this episode count is not
     played again, so a report on another machine reads the committed numbers."""
+    import torch
     from torchrl.envs.utils import RandomPolicy
 
     from elsllm_rl.envs import make_env
@@ -717,7 +718,9 @@ def random_policy_returns(envs: list[str], path: pathlib.Path, episodes: int) ->
         print(f"[reproduce] the random policy on {env_id}: {episodes} episodes", flush=True)
         env = make_env(env_id, num_envs=num_envs, seed=RANDOM_SEED, token=False)
         try:
-            played = run_episodes(env, RandomPolicy(env.action_spec), episodes, greedy=False)
+            with torch.random.fork_rng():  # the policy draws from torch's generator: seeded, the same episodes
+                torch.manual_seed(RANDOM_SEED)
+                played = run_episodes(env, RandomPolicy(env.action_spec), episodes, greedy=False)
         finally:
             env.close()
         table[env_id] = {"episodes": episodes, "seed": RANDOM_SEED,

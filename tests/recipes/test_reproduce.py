@@ -285,8 +285,18 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
 def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, monkeypatch):
     reproduce = _module()
     path = tmp_path / "fig7" / "random_policy.json"
+    import torch
+
+    torch.manual_seed(1)
+    state = torch.get_rng_state()
     first = reproduce.random_policy_returns(["DoorKey-5x5"], path, 2)
     assert len(first["DoorKey-5x5"]) == 2 and all(0.0 <= r <= 1.0 for r in first["DoorKey-5x5"])
+    assert torch.equal(torch.get_rng_state(), state)  # the caller's generator untouched
+    maze = []
+    for caller_seed in (2, 3):  # seeded on its own: the same episodes whatever the caller's state
+        torch.manual_seed(caller_seed)
+        maze.append(reproduce.random_policy_returns(["RandomMaze"], tmp_path / f"maze{caller_seed}.json", 4))
+    assert maze[0] == maze[1] and len(maze[0]["RandomMaze"]) == 4
 
     def refuse(*args, **kwargs):
         raise AssertionError("played again")
