@@ -322,6 +322,7 @@ def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_p
     for name in ("fig5", "fig6", "fig7", "fig8"):
         assert (tmp_path / "results" / name / "README.md").is_file(), name
     assert (tmp_path / "results" / "table2" / "value_error.json").is_file()
+    assert "(2 episodes)" in report.split("### Figure 7")[1]  # the random policy's floor, played on Maze
 
 
 def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_checkpoints(tmp_path, monkeypatch):
