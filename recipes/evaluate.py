@@ -21,14 +21,13 @@ import math
 import pathlib
 import sys
 
-from elsllm_rl.evaluation.rollouts import record_episode, run_episodes
+from elsllm_rl.evaluation.rollouts import (
+    envs_for_episodes,
+    record_episode,
+    run_episodes,
+)
 from elsllm_rl.evaluation.statistics import bootstrap_ci
 from elsllm_rl.evaluation.trained_agent import load_trained_agent
-
-
-def _envs_for(episodes: int, wanted: int) -> int:
-    """The largest env count <= wanted that divides the episode count."""
-    return max(d for d in range(1, max(1, min(wanted, episodes)) + 1) if episodes % d == 0)
 
 
 def main(argv: list[str]) -> int:
@@ -48,7 +47,7 @@ def main(argv: list[str]) -> int:
     try:
         if args.episodes < 1:
             raise ValueError(f"--episodes must be positive, got {args.episodes}")
-        num_envs = _envs_for(args.episodes, args.num_envs)
+        num_envs = envs_for_episodes(args.episodes, args.num_envs)
         agent = load_trained_agent(args.run_dir, num_envs=num_envs, seed=args.seed)
     except (ValueError, FileNotFoundError, ImportError) as err:
         if args.debug:

@@ -708,13 +708,13 @@ def random_policy_returns(envs: list[str], path: pathlib.Path, episodes: int) ->
     from torchrl.envs.utils import RandomPolicy
 
     from elsllm_rl.envs import make_env
-    from elsllm_rl.evaluation.rollouts import run_episodes
+    from elsllm_rl.evaluation.rollouts import envs_for_episodes, run_episodes
 
     table = json.loads(path.read_text()) if path.is_file() else {}
     for env_id in envs:
         if table.get(env_id, {}).get("episodes") == episodes:
             continue
-        num_envs = max(d for d in range(1, min(16, episodes) + 1) if episodes % d == 0)
+        num_envs = envs_for_episodes(episodes, 16)
         print(f"[reproduce] the random policy on {env_id}: {episodes} episodes", flush=True)
         env = make_env(env_id, num_envs=num_envs, seed=RANDOM_SEED, token=False)
         try:

@@ -11,11 +11,22 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from elsllm_rl.evaluation.trained_agent import TrainedAgent
 
-__all__ = ["agent_view", "env_frame", "record_episode", "run_episodes"]
+__all__ = ["agent_view", "env_frame", "envs_for_episodes", "record_episode", "run_episodes"]
 
 
 def _exploration(greedy: bool) -> ExplorationType:
     return ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM
+
+
+def envs_for_episodes(episodes: int, wanted: int) -> int:
+    """The largest env count up to ``wanted`` that divides ``episodes``: the batch that
+    :func:`run_episodes` can share them out over evenly.
+
+    Examples:
+        >>> envs_for_episodes(96, 16), envs_for_episodes(100, 8), envs_for_episodes(2, 16)
+        (16, 5, 2)
+    """
+    return max(d for d in range(1, max(1, min(wanted, episodes)) + 1) if episodes % d == 0)
 
 
 def run_episodes(env: EnvBase, policy, episodes: int, greedy: bool = True) -> dict[str, torch.Tensor]:
