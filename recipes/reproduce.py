@@ -416,6 +416,12 @@ def _all_ahead(got: list[str]) -> str:
     return "does not hold" if "behind" in got else "inconclusive at this budget"
 
 
+def _random_floor(results: pathlib.Path) -> dict[str, list[float]]:
+    """The random policy's episode returns per task (``random_policy_returns``' JSON there)."""
+    path = results / "random_policy.json"
+    return {e: r["returns"] for e, r in json.loads(path.read_text()).items()} if path.is_file() else {}
+
+
 def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, list[float]] | None = None) -> list[str]:
     """One row per task: each agent's mean final return with its 95% bootstrap interval
     over seeds (``not run`` where it has no run there); with ``floor`` (episode returns of
@@ -590,15 +596,14 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
             note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.")
         # the Caveflyer half of the claim has no threshold in the seed: the returns are shown, not judged
-        floor_path = out / "fig7" / "random_policy.json"
-        floor = {e: r["returns"] for e, r in json.loads(floor_path.read_text()).items()} if floor_path.is_file() else {}
         lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets), beside the uniform-random "
                    "policy's (over its episodes, on levels apart from the training seeds'): an agent *above random* "
                    "has learned something by this budget. The verdict is on Dodgeball and Miner. The Caveflyer half "
                    "of the claim (every method fails) is not judged: the seed sets no return below which a method "
                    "fails, and far short of the seed's budget a return level with random does not tell failing "
                    "from not having learned yet."), "",
-                  *_means_rows(section("fig7"), envs, ["ppo", "lstm_ppo", "helm", "elsllm"], floor), ""]
+                  *_means_rows(section("fig7"), envs, ["ppo", "lstm_ppo", "helm", "elsllm"],
+                               section("fig7", _random_floor)), ""]
     if "fig8" in claims:
         lines += _ahead_claim(
             section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],
