@@ -12,7 +12,8 @@ Experiments (``--only``, names as in the seed):
 - ``table1``: DTQN's final returns on the fig6 runs.
 - ``fig7``: Procgen maze, miner, caveflyer, dodgeball (memory mode); PPO, LSTM-PPO, HELM, ELSLLM;
   and the uniform-random policy's returns on each task (96 episodes, played once and kept
-  in fig7/random_policy.json), the floor the report sets each agent against.
+  in fig7/random_policy.json), the floor the report sets each agent against and the
+  figure draws as a dashed line.
 - ``fig8``: Unlock; ELSLLM, ELSLLM-TrainInput, ELSLLM-TrainLLM.
 - ``table2``: the critic's value MSE on sampled Unlock episodes (``recipes/evaluate.py
   --value-error``) of the fig6 Unlock runs of PPO, LSTM-PPO, HELM and ELSLLM.
@@ -763,15 +764,16 @@ def main(argv: list[str]) -> int:
         return 0
     if not args.report_only and (code := run_experiments(args.budget, only, root, out, args.jobs, args.overrides)):
         return code
+    floor = out / "fig7" / "random_policy.json"
+    if "fig7" in only:  # before fig7's figure, which draws it
+        random_policy_returns(EXPERIMENTS["fig7"].envs[args.budget], floor, RANDOM_EPISODES[args.budget])
     for name in sorted({DERIVED.get(n, n) for n in only}):
         if any((root / name).glob("*/summary.json")) or any((out / name).glob("*/summary.json")):
             # the figure's title says the budget (Figure 7's cpu budget is 1/500 of the seed's frames)
             study.main(["report", "--root", str(root / name), "--out", str(out / name),
                         "--title", f"{EXPERIMENTS[name].title}, {args.budget} budget",
-                        "--threshold", f"{EXPERIMENTS[name].threshold:g}"])
-    if "fig7" in only:
-        random_policy_returns(EXPERIMENTS["fig7"].envs[args.budget], out / "fig7" / "random_policy.json",
-                              RANDOM_EPISODES[args.budget])
+                        "--threshold", f"{EXPERIMENTS[name].threshold:g}",
+                        *(["--floor", str(floor)] if name == "fig7" else [])])
     if "table2" in only:
         value_error_table(args.budget, root, out, args.episodes or (4 if args.budget == "smoke" else 100))
     # the cpu and paper budgets' verdicts are the project's: docs/results/REPORT.md

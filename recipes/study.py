@@ -203,6 +203,11 @@ def report(args) -> int:
             f"{fmt([r['final_success_rate'] for r in runs])} | {reached(runs)} |"
         )
     lines.append("")
+    floors = _floors(args.floor, envs=sorted({env for env, _ in finals}))
+    if floors:
+        lines += [("The dashed line on each task's panels is the uniform-random policy's mean return ("
+                   f"{args.floor.name}): " + "; ".join(f"{env} {mean:.3f} over {n} episodes"
+                                                        for env, (mean, n) in floors.items()) + "."), ""]
     # across tasks: IQM of the final return (stratified bootstrap over each task's seeds), and
     # the probability that an ELSLLM run beats a run of each other agent on a random task; both
     # over the tasks every agent has run, so that a task still under way compares no one
@@ -240,7 +245,7 @@ def report(args) -> int:
             per_iteration.setdefault(env, int(c["num_envs"]) * int(c["rollout_len"]))
     frames = ", ".join(sorted({f"{min(r['frames'] for r in runs) // 1000}k" for runs in finals.values()}))
     plot_task_grid(grid_runs, out / "figure.png", title=f"{args.title or out.name}: {frames} frames per run",
-                   frames_per_iteration=per_iteration)
+                   frames_per_iteration=per_iteration, floors={e: mean for e, (mean, _) in floors.items()})
     lines += [_cpu_time_line("CPU time of these runs", seconds), "", "![all tasks](figure.png)", ""]
     if "RandomMaze" in grid_runs:  # the seed's Figure 5: reward as exp(R), episode length, success rate
         plot_metric_panels(grid_runs["RandomMaze"], out / "figure5_RandomMaze.png",
@@ -262,6 +267,23 @@ def report(args) -> int:
     (out / "README.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'README.md'}")
     return 0
+
+
+def _floors(path: pathlib.Path | None, envs: list[str]) -> dict[str, tuple[float, int]]:
+    """``{task: (mean return, episodes)}`` of the random policy's JSON at ``path``, for
+    the tasks of ``envs`` it has (empty without a path); a missing or unreadable file is
+    an error that names it."""
+    if path is None:
+        return {}
+    if not path.is_file():
+        raise SystemExit(f"study report: --floor {path}: no such file")
+    try:
+        table = json.loads(path.read_text())
+        return {env: (statistics.mean(table[env]["returns"]), len(table[env]["returns"]))
+                for env in envs if env in table}
+    except (json.JSONDecodeError, KeyError, TypeError, statistics.StatisticsError) as err:
+        raise SystemExit(f"study report: --floor {path}: expected {{task: {{\"returns\": [numbers]}}}} "
+                         f"({type(err).__name__}: {err})") from err
 
 
 # ---------------------------------------------------------------------- the tuning sweep
@@ -446,6 +468,10 @@ def main(argv: list[str]) -> int:
     p_rep.add_argument("--threshold", type=float, default=0.8, help="return for the frames-to-return column")
     p_rep.add_argument("--title", default=None, help="the figure's title, before its frames per run (default: "
                        "the --out folder's name)")
+    p_rep.add_argument("--floor", type=pathlib.Path, default=None, metavar="JSON",
+                       help="the uniform-random policy's episode returns per task ({task: {\"returns\": [...]}}, as "
+                            "reproduce.py's random_policy.json): its mean is drawn as a dashed line on the task's "
+                            "panels and stated under the table")
     p_sweep = sub.add_parser("sweep", help="the tuning sweep of recipes/configs/sweep.yaml")
     sweep_sub = p_sweep.add_subparsers(dest="sweep_command", required=True)
     p_srun = sweep_sub.add_parser("run", help="run the sweep's grid (resumable)")

@@ -85,11 +85,12 @@ def _epoch_axis(ax, frames_per_iteration: int) -> None:
 
 
 def _finish(fig, axes, n_agents: int, title: str | None, out: str | pathlib.Path) -> pathlib.Path:
-    """One legend for every panel (the first panel's agents), the title, the PNG."""
+    """One legend for every panel (the first panel's agents, and its floor line if it has
+    one), the title, the PNG."""
     handles, labels = axes[0, 0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, [label.split(" (")[0] for label in labels], loc="upper center", ncol=n_agents,
-                   fontsize=8, bbox_to_anchor=(0.5, 1.0))
+        fig.legend(handles, [label.split(" (")[0] for label in labels], loc="upper center",
+                   ncol=max(n_agents, len(handles)), fontsize=8, bbox_to_anchor=(0.5, 1.0))
     if title:  # wrapped to the figure's width (about 16 characters an inch at this size)
         width = fig.get_size_inches()[0]
         fig.suptitle(textwrap.fill(title, width=max(20, int(width * 16))), fontsize=9, y=0.95)
@@ -102,6 +103,8 @@ def plot_task_grid(
     out: str | pathlib.Path,
     title: str | None = None,
     frames_per_iteration: Mapping[str, int] | None = None,
+    floors: Mapping[str, float] | None = None,
+    floor_label: str = "uniform-random policy",
 ) -> pathlib.Path:
     """One column per task: return curves (mean over seeds and its 95% bootstrap band)
     above, bars of the final return (last 20,480 frames, mean over seeds with 95%
@@ -113,7 +116,28 @@ def plot_task_grid(
         title: figure title (say the budget).
         frames_per_iteration: ``{task: frames}``: a second x-axis in PPO iterations
             (epochs, as the seed counts them) of this many frames.
+        floors: ``{task: return}``: a reference return drawn as a dashed grey line
+            across both of the task's panels, such as the uniform-random policy's mean
+            (Figure 7's floor: a run on it has learned nothing random play does not get).
+        floor_label: the floor line's name in the legend.
+
+    Raises:
+        ValueError: a task of ``floors`` has no runs.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> from elsllm_rl.evaluation.figures import plot_task_grid
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (d / "metrics.csv").write_text("frames,episode_return\\n2048,1.0\\n4096,3.0\\n")
+        >>> _ = (d / "summary.json").write_text('{"final_return": 3.0}')
+        >>> plot_task_grid({"procgen:maze": {"ppo": [d]}}, d / "grid.png",
+        ...                floors={"procgen:maze": 2.5}).name
+        'grid.png'
     """
+    unknown = sorted(set(floors or {}) - set(runs))
+    if unknown:
+        raise ValueError(f"floors for task(s) with no runs: {', '.join(unknown)}; tasks with runs: "
+                         f"{', '.join(runs) or 'none'}")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -137,6 +161,9 @@ def plot_task_grid(
         if frames_per_iteration and task in frames_per_iteration:
             _epoch_axis(top, frames_per_iteration[task])
         _bars(bottom, {a: [_final(d) for d in runs[task][a]] for a in present}, colours, "final return")
+        if floors and task in floors:
+            for ax in (top, bottom):
+                ax.axhline(floors[task], color="0.45", ls="--", lw=1.0, zorder=3, label=floor_label)
         if col == 0:
             top.set_ylabel("episode return", fontsize=8)
     return _finish(fig, axes, len(agents), title, out)

@@ -4,6 +4,7 @@ import json
 import pathlib
 
 import numpy as np
+import pytest
 
 from elsllm_rl.evaluation.figures import (
     _bars,
@@ -39,6 +40,30 @@ def test_figure5_panels_and_the_task_grid_are_written(tmp_path):
     assert out.is_file() and out.stat().st_size > 10_000
     out = plot_task_grid({"RandomMaze": runs, "Unlock": {"ppo": runs["ppo"]}}, tmp_path / "grid.png")
     assert out.is_file()
+
+
+def test_the_task_grid_draws_a_floor_line_on_both_panels_of_its_task(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from elsllm_rl.evaluation import figures
+
+    saved = []
+    monkeypatch.setattr(figures, "save_figure", lambda fig, out: saved.append(fig) or pathlib.Path(out))
+    runs = {"ppo": [_run(tmp_path, f"ppo{s}", [-1.0, -0.5, 0.2 + 0.1 * s]) for s in range(3)]}
+    plot_task_grid({"A": runs, "B": runs}, tmp_path / "grid.png", floors={"B": 0.25})
+    axes = np.array(saved[0].axes[:4]).reshape(2, 2)  # rows: the tops of A and B, then their bottoms
+
+    def dashed(ax):
+        return [line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"]
+
+    assert dashed(axes[0, 0]) == [] and dashed(axes[1, 0]) == []
+    assert dashed(axes[0, 1]) == [0.25] and dashed(axes[1, 1]) == [0.25]
+    plt.close(saved[0])
+    with pytest.raises(ValueError, match="floors for task.s. with no runs: C; tasks with runs: A, B"):
+        plot_task_grid({"A": runs, "B": runs}, tmp_path / "grid.png", floors={"C": 1.0})
 
 
 def test_bars_mark_an_agent_with_one_seed_and_draw_it_no_whisker():

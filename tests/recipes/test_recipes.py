@@ -152,6 +152,25 @@ def test_report_aggregates_over_the_tasks_every_agent_has_run(tmp_path):
     assert "| ppo | 1.00 | [1.00, 1.00] |" in table
 
 
+def test_report_states_and_draws_the_random_floor_of_the_tasks_it_has_runs_of(tmp_path):
+    root, out = tmp_path / "runs", tmp_path / "out"
+    _fake_grid(root, ("procgen:maze",))
+    floor = tmp_path / "random_policy.json"
+    # caveflyer has no runs: its floor is left out of the table and the figure
+    floor.write_text(json.dumps({"procgen:maze": {"episodes": 4, "returns": [0.0, 10.0, 0.0, 0.0]},
+                                 "procgen:caveflyer": {"episodes": 2, "returns": [0.0, 1.0]}}))
+    res = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out), "--floor", str(floor))
+    assert res.returncode == 0, res.stderr[-2000:]
+    table = (out / "README.md").read_text()
+    assert "uniform-random policy's mean return (random_policy.json): procgen:maze 2.500 over 4 episodes." in table
+    assert "caveflyer" not in table and (out / "figure.png").is_file()
+    floor.write_text(json.dumps({"procgen:maze": {"episodes": 4}}))  # no returns
+    bad = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out), "--floor", str(floor))
+    assert bad.returncode != 0 and f"--floor {floor}: expected" in bad.stderr and "KeyError" in bad.stderr
+    gone = _py("recipes/study.py", "report", "--root", str(root), "--out", str(out), "--floor", str(tmp_path / "x"))
+    assert gone.returncode != 0 and "no such file" in gone.stderr
+
+
 def test_report_keeps_the_committed_runs_of_earlier_sessions_and_study_skips_them(tmp_path):
     root, out = tmp_path / "runs", tmp_path / "out"
     _fake_run(root, "elsllm", "Unlock", 0, 0.9)
