@@ -203,7 +203,8 @@ def report(args) -> int:
             f"{fmt([r['final_success_rate'] for r in runs])} | {reached(runs)} |"
         )
     lines.append("")
-    floors = _floors(args.floor, envs=sorted({env for env, _ in finals}))
+    envs = sorted({env for env, _ in finals})
+    floors = _floors(args.floor, envs)
     if floors:
         lines += [("The dashed line on each task's panels is the uniform-random policy's mean return ("
                    f"{args.floor.name}): " + "; ".join(f"{env} {mean:.3f} over {n} episodes"
@@ -212,7 +213,6 @@ def report(args) -> int:
     # the probability that an ELSLLM run beats a run of each other agent on a random task; both
     # over the tasks every agent has run, so that a task still under way compares no one
     agents = sorted({agent for _, agent in finals})
-    envs = sorted({env for env, _ in finals})
     shared = [e for e in envs if all((e, a) in finals for a in agents)]
     per_agent = {a: {e: np.array([r["final_return"] for r in finals[(e, a)]]) for e in shared} for a in agents}
     if len(shared) > 1:
