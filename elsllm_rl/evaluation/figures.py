@@ -84,13 +84,24 @@ def _epoch_axis(ax, frames_per_iteration: int) -> None:
     sec.tick_params(labelsize=6)
 
 
-def _finish(fig, axes, n_agents: int, title: str | None, out: str | pathlib.Path) -> pathlib.Path:
-    """One legend for every panel (the first panel's agents, and its floor line if it has
-    one), the title, the PNG."""
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, [label.split(" (")[0] for label in labels], loc="upper center",
-                   ncol=max(n_agents, len(handles)), fontsize=8, bbox_to_anchor=(0.5, 1.0))
+def _legend_entries(axes, agents: Sequence[str]) -> dict[str, object]:
+    """``{name: handle}`` for one legend over every panel: each agent once (in ``agents``'
+    order, whichever panel draws it: a task may lack an agent's runs), then any other
+    line, such as a floor, once."""
+    found: dict[str, object] = {}
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            found.setdefault(label.split(" (")[0], handle)
+    names = [agent_name(a) for a in agents]
+    return dict(sorted(found.items(), key=lambda kv: names.index(kv[0]) if kv[0] in names else len(names)))
+
+
+def _finish(fig, axes, agents: Sequence[str], title: str | None, out: str | pathlib.Path) -> pathlib.Path:
+    """One legend for every panel (:func:`_legend_entries`), the title, the PNG."""
+    entries = _legend_entries(axes, agents)
+    if entries:
+        fig.legend(list(entries.values()), list(entries), loc="upper center",
+                   ncol=len(entries), fontsize=8, bbox_to_anchor=(0.5, 1.0))
     if title:  # wrapped to the figure's width (about 16 characters an inch at this size)
         width = fig.get_size_inches()[0]
         fig.suptitle(textwrap.fill(title, width=max(20, int(width * 16))), fontsize=9, y=0.95)
@@ -166,7 +177,7 @@ def plot_task_grid(
                 ax.axhline(floors[task], color="0.45", ls="--", lw=1.0, zorder=3, label=floor_label)
         if col == 0:
             top.set_ylabel("episode return", fontsize=8)
-    return _finish(fig, axes, len(agents), title, out)
+    return _finish(fig, axes, agents, title, out)
 
 
 #: the metrics of the seed's Figure 5: (metrics.csv column, summary.json key, axis label)
@@ -234,7 +245,7 @@ def plot_metric_panels(
         if exp:
             finals = {a: list(np.exp(v)) for a, v in finals.items()}
         _bars(bottom, finals, colours, f"final {shown}")
-    return _finish(fig, axes, len(agents), title, out)
+    return _finish(fig, axes, agents, title, out)
 
 
 def plot_sweep(rows: Sequence[Mapping], out: str | pathlib.Path, title: str | None = None) -> pathlib.Path:

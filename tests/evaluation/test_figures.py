@@ -66,6 +66,26 @@ def test_the_task_grid_draws_a_floor_line_on_both_panels_of_its_task(tmp_path, m
         plot_task_grid({"A": runs, "B": runs}, tmp_path / "grid.png", floors={"C": 1.0})
 
 
+def test_the_task_grid_legend_names_every_agent_and_the_floor_once_whichever_panel_draws_them(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from elsllm_rl.evaluation import figures
+
+    saved = []
+    monkeypatch.setattr(figures, "save_figure", lambda fig, out: saved.append(fig) or pathlib.Path(out))
+    ppo = [_run(tmp_path, f"ppo{s}", [-1.0, 0.2]) for s in range(2)]
+    els = [_run(tmp_path, f"els{s}", [-1.0, 0.5]) for s in range(3)]
+    # the first task lacks ELSLLM and has no floor: both come from the second task's panels
+    plot_task_grid({"A": {"ppo": ppo}, "B": {"ppo": ppo[:1], "elsllm": els}}, tmp_path / "grid.png",
+                   floors={"B": 0.0}, floor_label="random")
+    (legend,) = saved[0].legends
+    assert [t.get_text() for t in legend.get_texts()] == ["ELSLLM", "PPO", "random"]
+    plt.close(saved[0])
+
+
 def test_bars_mark_an_agent_with_one_seed_and_draw_it_no_whisker():
     import matplotlib
 
