@@ -182,6 +182,8 @@ def test_each_figure_title_states_its_budget_and_procgen_its_own_threshold(tmp_p
     calls = []
     monkeypatch.setattr(reproduce.study, "main", lambda argv: calls.append(argv) or 0)
     monkeypatch.setattr(reproduce, "write_report", lambda *args, **kwargs: None)
+    played = []  # the random policy's 96 episodes a task take two minutes: recorded here, not played
+    monkeypatch.setattr(reproduce, "random_policy_returns", lambda *args: played.append(args))
     run = tmp_path / "runs" / "fig7" / "ppo_procgen-maze_s0"
     run.mkdir(parents=True)
     (run / "summary.json").write_text('{"frames": 50000}')
@@ -191,6 +193,9 @@ def test_each_figure_title_states_its_budget_and_procgen_its_own_threshold(tmp_p
     argv = calls[0]
     assert argv[:1] == ["report"] and argv[argv.index("--title") + 1] == "Figure 7: Procgen (memory mode), cpu budget"
     assert argv[argv.index("--threshold") + 1] == "5"  # half a level's 10, not MiniGrid's 0.8
+    floor = tmp_path / "out" / "fig7" / "random_policy.json"  # played before the figure, which draws it
+    assert played == [(reproduce.EXPERIMENTS["fig7"].envs["cpu"], floor, 96)]
+    assert argv[argv.index("--floor") + 1] == str(floor)
 
 
 def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_path):
