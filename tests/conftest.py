@@ -1,14 +1,26 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 
 import pytest
 import torch
+
+from elsllm_rl.training.threads import available_cores, default_threads
+
+# `pytest -n N` runs N workers on the machine's cores: each gets its share of them, and so
+# do the recipes it starts as subprocesses and the training runs it calls (they read
+# OMP_NUM_THREADS through default_threads). Without the cap every worker took every core,
+# and the small ops of the tests ran oversubscribed. A user's OMP_NUM_THREADS is kept.
+if (_workers := os.environ.get("PYTEST_XDIST_WORKER_COUNT", "")).isdigit() and int(_workers) > 1:
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, available_cores() // int(_workers))))
 
 
 @pytest.fixture(autouse=True)
 def _deterministic():
     torch.manual_seed(0)
+    # a test that trains with threads=N leaves torch at N threads: start each from the share
+    torch.set_num_threads(default_threads())
     yield
 
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 from types import SimpleNamespace
 
@@ -29,6 +28,7 @@ from elsllm_rl.training.run_files import (
     start_run_dir,
     write_summary,
 )
+from elsllm_rl.training.threads import default_threads
 from elsllm_rl.training.training_env import make_training_env
 
 __all__ = ["exploration_frames", "load_replay", "make_slice_buffer", "planned_updates", "replay_state",
@@ -151,7 +151,7 @@ def train_dtqn(cfg: dict) -> dict:
     run_dir, state = prepare_run_dir(cfg)
     if cfg["num_workers"] != 1 or cfg.get("collector", "local") != "local":
         raise ValueError("dtqn updates once per environment step from one process: use num_workers=1 and collector=local")
-    torch.set_num_threads(int(cfg.get("threads") or os.cpu_count() or 1))
+    torch.set_num_threads(int(cfg.get("threads") or default_threads()))
     torch.manual_seed(cfg["seed"])
     interval = target_update_interval(cfg)
     if (updates := planned_updates(cfg)) < interval:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import logging
-import os
 import time
 from types import SimpleNamespace
 
@@ -31,6 +30,7 @@ from elsllm_rl.training.run_files import (
     start_run_dir,
     write_summary,
 )
+from elsllm_rl.training.threads import default_threads
 from elsllm_rl.training.training_env import make_training_env
 
 __all__ = ["make_ppo_loss", "train_ppo"]
@@ -53,8 +53,7 @@ def train_ppo(cfg: dict) -> dict:
 
     workers = int(cfg["num_workers"])
     # the main process gets the cores the workers leave (it runs the updates)
-    threads = cfg.get("threads") or max(1, (os.cpu_count() or 1) // workers)
-    torch.set_num_threads(int(threads))
+    torch.set_num_threads(int(cfg.get("threads") or default_threads(workers)))
     torch.manual_seed(cfg["seed"])
     agent_spec = get_agent(cfg["agent"])
     envs_per_worker = cfg["num_envs"] // workers

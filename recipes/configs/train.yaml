@@ -82,5 +82,5 @@ checkpoint_every: 10     # iterations between checkpoints (and one at the end)
 final_window: 20480      # the paper's "final" figure: mean over the last 20,480 env steps
 loggers: []              # extra loggers: tensorboard, wandb (torchrl.record.loggers)
 progress: true           # tqdm progress bar
-threads: null            # torch threads per process (default: cores / workers)
+threads: null            # torch threads per process (null: OMP_NUM_THREADS if set, else cores / workers)
 device: cpu              # cpu | cuda | cuda:N | auto: where the frozen LM, the retrieval and the learner run (envs step on the CPU)
