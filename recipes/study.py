@@ -31,7 +31,6 @@ import argparse
 import concurrent.futures
 import json
 import math
-import os
 import pathlib
 import shutil
 import statistics
@@ -44,6 +43,13 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
+def _threads_per_job(jobs: int) -> list[str]:
+    """The ``threads=`` override of each run when ``jobs`` share the cores (none for one job)."""
+    from elsllm_rl.training.threads import available_cores
+
+    return [f"threads={max(1, available_cores() // jobs)}"] if jobs > 1 else []
+
+
 def _run_dir(root: pathlib.Path, agent: str, env: str, seed: int) -> pathlib.Path:
     return root / f"{agent}_{env.replace('/', '-').replace(':', '-')}_s{seed}"
 
@@ -52,7 +58,7 @@ def grid_commands(args) -> list[tuple[pathlib.Path, list[str]]]:
     """The train.py command of every run still to do, in grid order (env, seed, agent)."""
     root = pathlib.Path(args.root)
     todo = []
-    threads = [f"threads={max(1, (os.cpu_count() or 1) // args.jobs)}"] if args.jobs > 1 else []
+    threads = _threads_per_job(args.jobs)
     for env in args.envs:
         for seed in args.seeds:
             for agent in args.agents:
@@ -327,7 +333,7 @@ def _committed(results: pathlib.Path, root: pathlib.Path, run_dir: pathlib.Path)
 def sweep_run(args) -> int:
     grid = load_grid(args.grid)
     root = pathlib.Path(args.root)
-    threads = [f"threads={max(1, (os.cpu_count() or 1) // args.jobs)}"] if args.jobs > 1 else []
+    threads = _threads_per_job(args.jobs)
     todo = []
     results = pathlib.Path(args.results)
     for agent, _name, task, seed, run_dir, overrides in _sweep_runs(grid, args.agents, root):
