@@ -23,6 +23,7 @@ from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
 from torchrl.envs import EnvBase
 
 from elsllm_rl.device import collector_devices
+from elsllm_rl.training.threads import available_cores
 from elsllm_rl.training.training_env import make_worker_env
 
 __all__ = ["COLLECTORS", "make_collector", "ray_available", "worker_failure"]
@@ -50,9 +51,10 @@ def _ray_init_config(cfg: dict) -> dict:
     config = {"address": address, "include_dashboard": False, "ignore_reinit_error": True,
               "log_to_driver": False}  # workers print their whole collector at start; errors come back as exceptions
     if address is None:
-        # a local instance with this machine's cores; its workers at the driver's priority
-        # (Ray's default niceness 15 starves them beside any other busy process)
-        config["num_cpus"] = os.cpu_count() or 1
+        # a local instance with the cores this process may run on (its CPU affinity, as
+        # the torch thread rule uses); its workers at the driver's priority (Ray's default
+        # niceness 15 starves them beside any other busy process)
+        config["num_cpus"] = available_cores()
         os.environ.setdefault("RAY_worker_niceness", "0")
     return config
 

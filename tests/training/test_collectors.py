@@ -99,6 +99,19 @@ def test_recipe_on_ray_trains_as_on_multisync(tmp_path, ray_instance):
     assert _rows(tmp_path / "local") == _rows(tmp_path / "ray")
 
 
+def test_a_local_ray_instance_takes_the_cores_this_process_may_run_on(monkeypatch):
+    from elsllm_rl.training import collectors
+
+    monkeypatch.setattr(collectors, "available_cores", lambda: 3)
+    monkeypatch.setenv("RAY_worker_niceness", "15")  # recorded, so teardown restores the original
+    monkeypatch.delenv("RAY_worker_niceness")
+    local = collectors._ray_init_config({"ray_address": None})
+    assert local["num_cpus"] == 3 and local["address"] is None
+    assert collectors.os.environ["RAY_worker_niceness"] == "0"
+    remote = collectors._ray_init_config({"ray_address": "ray://head:10001"})
+    assert "num_cpus" not in remote and remote["address"] == "ray://head:10001"
+
+
 def test_collector_config_errors():
     with pytest.raises(ValueError, match="collector must be one of local, ray"):
         load_config(["collector=dask"])
