@@ -1,4 +1,5 @@
-"""How many torch threads a training process takes when its config leaves ``threads`` null."""
+"""The cores this process may run on (they size a local Ray instance too), and how many
+torch threads a training process takes when its config leaves ``threads`` null."""
 from __future__ import annotations
 
 import os

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import os
 import pathlib
 from types import SimpleNamespace
 
@@ -107,7 +108,7 @@ def test_a_local_ray_instance_takes_the_cores_this_process_may_run_on(monkeypatc
     monkeypatch.delenv("RAY_worker_niceness")
     local = collectors._ray_init_config({"ray_address": None})
     assert local["num_cpus"] == 3 and local["address"] is None
-    assert collectors.os.environ["RAY_worker_niceness"] == "0"
+    assert os.environ["RAY_worker_niceness"] == "0"
     remote = collectors._ray_init_config({"ray_address": "ray://head:10001"})
     assert "num_cpus" not in remote and remote["address"] == "ray://head:10001"
 
