@@ -253,8 +253,12 @@ def print_plan(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
           f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
           f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
           f"--jobs {jobs}")
-    print(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
-          f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")
+    if runs_left:
+        print(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
+              f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")
+    else:
+        print("left: nothing; every run of the plan is finished (in runs/ or committed); "
+              "--report-only rewrites the reports")
     return left_s / 3600
 
 

@@ -67,7 +67,8 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     assert paper[("fig7", "procgen:miner", "elsllm")] == 25_000_000
     out = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--dry-run"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120, check=True).stdout
-    assert "CPU-hours" in out and "total: 171 runs" in out and " runs not finished" in out  # less the committed ones
+    assert "CPU-hours" in out and "total: 171 runs" in out  # the left: line counts the committed ones out
+    assert " runs not finished" in out or "left: nothing" in out
 
 
 def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
@@ -84,6 +85,13 @@ def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
     row = next(line for line in out.splitlines() if "DoorKey-5x5" in line and " ppo " in line)
     assert row.split()[3:5] == ["3", "2"] and "left: 103 runs not finished" in out
     assert 0 < left < reproduce.print_plan("cpu", ["fig6"], 2)
+    capsys.readouterr()
+    for _, env, agent, seed, frames in reproduce.plan("cpu", ["fig8"]):  # every run finished: nothing left
+        run = reproduce.study._run_dir(tmp_path / "all" / "fig8", agent, env, seed)
+        run.mkdir(parents=True)
+        (run / "summary.json").write_text(f'{{"frames": {frames}}}')
+    assert reproduce.print_plan("cpu", ["fig8"], 2, None, tmp_path / "all") == 0
+    assert "left: nothing; every run of the plan is finished" in capsys.readouterr().out
     bad = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--only", "fig9"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120, check=False)
     assert bad.returncode == 2 and "unknown experiment(s) fig9" in bad.stderr
