@@ -294,13 +294,19 @@ def _floors(path: pathlib.Path | None, envs: list[str]) -> dict[str, tuple[float
 
 # ---------------------------------------------------------------------- the tuning sweep
 def load_grid(path: pathlib.Path) -> dict:
-    """recipes/configs/sweep.yaml, checked: every agent's grid has the same size."""
+    """recipes/configs/sweep.yaml, checked: the agents of one training loop (the PPO family;
+    DTQN) try as many configurations each."""
     import yaml
 
+    from elsllm_rl.agents import get_agent
+
     grid = yaml.safe_load(pathlib.Path(path).read_text())
-    sizes = {agent: len(configs) for agent, configs in grid["grids"].items()}
-    if len(set(sizes.values())) > 1:
-        raise SystemExit(f"sweep grid {path}: every agent must try as many configurations, got {sizes}")
+    by_loop: dict[str, dict[str, int]] = defaultdict(dict)
+    for agent, configs in grid["grids"].items():
+        by_loop[get_agent(agent).loop][agent] = len(configs)
+    for loop, sizes in by_loop.items():
+        if len(set(sizes.values())) > 1:
+            raise SystemExit(f"sweep grid {path}: every {loop} agent must try as many configurations, got {sizes}")
     return grid
 
 

@@ -11,7 +11,9 @@ overrides: ["env_options={obs_mode: symbolic}"]
 
 # The common PPO settings (CleanRL / torch-ac MiniGrid defaults) and HELM's are two
 # candidates; the others vary the learning rate, the entropy bonus and the batch shape
-# (more envs, shorter rollouts, the same 2,048 frames a batch).
+# (more envs, shorter rollouts, the same 2,048 frames a batch). lr 7e-4, the grid's largest
+# first, was the choice of PPO, HELM and ELSLLM: 1e-3 and 2e-3 extend it past that edge
+# (issue 46), for every PPO-family agent.
 common: &common {rollout_len: 128, epochs: 4, minibatches: 8, lr: 2.5e-4, gae_lambda: 0.95, ent_coef: 0.01}
 grids:
   ppo: &ppo_grid
@@ -20,6 +22,8 @@ grids:
     common_lr7e-4: {<<: *common, lr: 7.0e-4}
     common_ent1e-3: {<<: *common, ent_coef: 0.001}
     common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
+    common_lr1e-3: {<<: *common, lr: 1.0e-3}
+    common_lr2e-3: {<<: *common, lr: 2.0e-3}
   lstm_ppo: *ppo_grid
   # ELSLLM and HELM trade the entropy variation for a belief setting the probes point to
   # (docs/results/probes: on all four probed tasks the best cell of the beta x layer grid is
@@ -30,12 +34,16 @@ grids:
     common_lr7e-4: {<<: *common, lr: 7.0e-4}
     common_layer1: {<<: *common, lm_layer: 1}
     common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
+    common_lr1e-3: {<<: *common, lr: 1.0e-3}
+    common_lr2e-3: {<<: *common, lr: 2.0e-3}
   helm:
     helm: {}
     common: *common
     common_lr7e-4: {<<: *common, lr: 7.0e-4}
     common_layer1: {<<: *common, lm_layer: 1}
     common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
+    common_lr1e-3: {<<: *common, lr: 1.0e-3}
+    common_lr2e-3: {<<: *common, lr: 2.0e-3}
   # DTQN: its paper's settings and four variations of the learning rate, the update ratio
   # and the exploration schedule; the target network is copied every 10k env frames in all.
   dtqn:
