@@ -20,8 +20,8 @@ import torch
 from _doc import publish
 from tensordict import TensorDict
 
-from elsllm_rl.training.checkpoint import save_checkpoint
-from elsllm_rl.training.dqn_loop import load_replay, make_slice_buffer, replay_state
+from elsllm_rl.run.checkpoint import save_checkpoint
+from elsllm_rl.training.dtqn import load_replay, make_slice_buffer, replay_state
 
 
 def filled_buffer(steps: int):

@@ -17,7 +17,8 @@ import tempfile
 
 from _doc import write_section
 
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 NUM_ENVS = 16
 UPDATES_PER_ROUND = 32

@@ -30,7 +30,8 @@ from torchrl.collectors import Collector
 from _doc import publish
 
 from elsllm_rl.evaluation.trained_agent import load_trained_agent
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 MAIN = [
     "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "lm=minilm", "rollout_len=128", "epochs=4",

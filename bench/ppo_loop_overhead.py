@@ -26,10 +26,11 @@ from torch import nn
 
 from _doc import publish
 
-from elsllm_rl.agents.common import actor_head, critic_head
+from elsllm_rl.agents.actor_critic import actor_head, critic_head
 from elsllm_rl.envs.minigrid import make_minigrid, minigrid_observation_range
 from elsllm_rl.modules.encoders import ObservationEncoder
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 ENVS, STEPS, EPOCHS, MINIBATCHES = 16, 128, 4, 8
 GAMMA, LAMBDA, CLIP, ENT, VF, LR, GRAD = 0.99, 0.95, 0.2, 0.01, 0.5, 2.5e-4, 0.5

@@ -29,9 +29,9 @@ from _doc import DOC, publish, write_section
 from tensordict import TensorDict
 
 from elsllm_rl.agents import get_agent
-from elsllm_rl.training import load_config
+from elsllm_rl.run import load_config
 from elsllm_rl.training.collectors import make_collector
-from elsllm_rl.training.training_env import make_training_env
+from elsllm_rl.agents.environment import make_agent_env
 
 MAIN = ["agent=elsllm", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "lm=minilm", "num_envs=16",
         "rollout_len=128", "seed=0", "threads=1"]
@@ -47,7 +47,7 @@ def measure(kind: str, workers: int, batches: int) -> tuple[float, TensorDict]:
     """Frames/s over ``batches`` batches after one warm-up batch; and the last batch."""
     torch.set_num_threads(1)  # the learner's process (and the in-process collector): one thread, as the workers
     cfg = load_config([*MAIN, f"collector={kind}", f"num_workers={workers}"])
-    env = make_training_env(cfg, cfg["num_envs"] // workers, 0)
+    env = make_agent_env(cfg, cfg["num_envs"] // workers, 0)
     net = get_agent("elsllm").build(env, SimpleNamespace(**cfg))
     in_process = kind == "local" and workers == 1
     if not in_process:
@@ -99,7 +99,7 @@ def main() -> None:
     publish("ray_collector", "\n".join(lines), write=not args.no_doc)
 
     cfg = load_config([*MAIN, "collector=ray", "num_workers=2"])
-    net = get_agent("elsllm").build(make_training_env(cfg, 8, 0), SimpleNamespace(**cfg))
+    net = get_agent("elsllm").build(make_agent_env(cfg, 8, 0), SimpleNamespace(**cfg))
     per_worker = last[0]
     keys = sorted(per_worker.keys(True, True), key=lambda k: -per_worker.get(k).numel() * per_worker.get(k).element_size())
     top = ", ".join(

@@ -15,7 +15,8 @@ import tempfile
 
 from _doc import write_section
 
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 AGENTS = ("ppo", "elsllm", "helm", "lstm_ppo", "elsllm_train_input", "elsllm_train_llm", "dtqn")
 #: agents that train in one process only

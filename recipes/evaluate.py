@@ -26,7 +26,7 @@ from elsllm_rl.evaluation.rollouts import (
     record_episode,
     run_episodes,
 )
-from elsllm_rl.evaluation.statistics import bootstrap_ci
+from elsllm_rl.analysis.statistics import bootstrap_ci
 from elsllm_rl.evaluation.trained_agent import load_trained_agent
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from elsllm_rl.evaluation import plot_runs
+from elsllm_rl.run import plot_runs
 
 
 def main(argv: list[str]) -> int:

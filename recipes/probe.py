@@ -39,9 +39,9 @@ import time
 import torch
 import yaml
 
-from elsllm_rl.evaluation.probe_data import collect_probe_data
-from elsllm_rl.evaluation.probe_features import BELIEF_GRID, default_feature_specs
-from elsllm_rl.evaluation.probes import run_probes
+from elsllm_rl.probes.data import collect_probe_data
+from elsllm_rl.probes.features import BELIEF_GRID, default_feature_specs
+from elsllm_rl.probes.scores import run_probes
 
 FIELDS = ["feature", "target", "metric", "score", "low", "high", "chance", "regularisation", "test_episodes", "dims",
           "seconds"]

@@ -317,7 +317,8 @@ def _finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
 def _aucs(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
     """Each run's area under its return curve (``return_auc``: the frame-weighted mean
     return over the run) per (env, agent), from the ``metrics.csv`` beside each summary."""
-    from elsllm_rl.evaluation import read_metrics, return_auc
+    from elsllm_rl.analysis import return_auc
+    from elsllm_rl.run import read_metrics
 
     out: dict[tuple[str, str], list[float]] = {}
     for path in sorted(results.glob("*/summary.json")):
@@ -432,7 +433,7 @@ def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, lis
     over seeds (``not run`` where it has no run there); with ``floor`` (episode returns of
     the random policy per task) a first column of its mean and interval over episodes, and
     each agent *above*, *below* or *level with* it by :func:`compare`'s rule."""
-    from elsllm_rl.evaluation.statistics import bootstrap_ci
+    from elsllm_rl.analysis.statistics import bootstrap_ci
 
     head = (["random policy"] if floor is not None else []) + agents
     rows = ["| task | " + " | ".join(head) + " |", "| --- | " + " | ".join("---" for _ in head) + " |"]
@@ -483,7 +484,7 @@ def _against_seed(mean: float, low: float, high: float, seed: float, lower_is_be
 
 def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
     """Table 1's claim, DTQN's numbers here beside the seed's, and the verdict."""
-    from elsllm_rl.evaluation.statistics import bootstrap_ci
+    from elsllm_rl.analysis.statistics import bootstrap_ci
 
     rows = ["| task | DTQN here: mean [95% CI] | seeds | the seed's mean ± std | here against the seed |",
             "| --- | --- | --- | --- | --- |"]

@@ -86,7 +86,7 @@ def _say(line: str) -> None:
 
 def _cpu_time_line(what: str, seconds: dict[str, float]) -> str:
     """One sentence: training hours per agent and in all (``training_seconds``)."""
-    from elsllm_rl.evaluation.run_cost import STALL_FACTOR
+    from elsllm_rl.analysis.run_cost import STALL_FACTOR
 
     k = f"{STALL_FACTOR:g}x"
     return (f"{what} (their collection and update time, one torch thread each, two runs at a time on 2 cores; "
@@ -134,19 +134,15 @@ def run(args) -> int:
 
 def report(args) -> int:
     sys.path.insert(0, str(ROOT))
-    from elsllm_rl.evaluation import (
-        frames_to_return,
-        plot_runs,
-        read_metrics,
-        training_seconds,
-    )
-    from elsllm_rl.evaluation.aggregate import (
+    from elsllm_rl.analysis import frames_to_return, training_seconds
+    from elsllm_rl.run import plot_runs, read_metrics
+    from elsllm_rl.analysis.aggregate import (
         iqm,
         probability_of_improvement,
         stratified_bootstrap_ci,
     )
-    from elsllm_rl.evaluation.figures import plot_metric_panels, plot_task_grid
-    from elsllm_rl.evaluation.statistics import bootstrap_ci
+    from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
+    from elsllm_rl.analysis.statistics import bootstrap_ci
 
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -363,7 +359,8 @@ def sweep_report(args) -> int:
     sys.path.insert(0, str(ROOT))
     import yaml
 
-    from elsllm_rl.evaluation import read_metrics, return_auc, training_seconds
+    from elsllm_rl.analysis import return_auc, training_seconds
+    from elsllm_rl.run import read_metrics
 
     grid = load_grid(args.grid)
     root, out = pathlib.Path(args.root), pathlib.Path(args.out)
@@ -453,7 +450,7 @@ def sweep_report(args) -> int:
         writer.writeheader()
         writer.writerows(rows_csv)
     if rows_csv:
-        from elsllm_rl.evaluation.figures import plot_sweep
+        from elsllm_rl.analysis.figures import plot_sweep
 
         plot_sweep(rows_csv, out / "sweep.png", title=f"Tuning sweep: {budget}, seeds {grid['seeds']}")
     print("\n".join(lines))

@@ -19,7 +19,8 @@ import logging
 import os
 import sys
 
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 #: errors that come from what the user asked for: one line, not a traceback
 USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, ImportError)

@@ -63,9 +63,10 @@ def _tensors(obj, out: list[str]) -> None:
 def _train(overrides: list[str], run_dir: pathlib.Path | None) -> None:
     try:  # the layout after the redesign, then the one before it
         from elsllm_rl.run import load_config
-        from elsllm_rl.training import train
     except ImportError:
-        from elsllm_rl.training import load_config, train
+        from elsllm_rl.training import load_config
+    from elsllm_rl.training import train
+
     train(load_config([*overrides, *([f"run_dir={run_dir}"] if run_dir else [])]))
 
 
@@ -81,7 +82,7 @@ def record_one(agent: str, extra: list[str], root: pathlib.Path) -> dict:
         rows = [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in csv.DictReader(f)]
     state = torch.load(run_dir / "checkpoint.pt", weights_only=False, map_location="cpu")
     hashes: list[str] = []
-    for key in ("policy", "memory", "loss", "optimizer"):
+    for key in ("policy", "memory", "trained_belief", "loss", "optimizer"):
         _tensors(state.get(key), hashes)
     return {"metrics": rows, "tensors": sorted(hashes), "frames": state["frames"]}
 

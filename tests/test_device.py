@@ -17,9 +17,9 @@ from elsllm_rl.agents import get_agent
 from elsllm_rl.device import collector_devices, resolve_device
 from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
 from elsllm_rl.modules.lm.loading import load_hf_model
-from elsllm_rl.training import load_config
-from elsllm_rl.training.config import RUN_ONLY_KEYS
-from elsllm_rl.training.training_env import make_training_env
+from elsllm_rl.run import load_config
+from elsllm_rl.run.config import RUN_ONLY_KEYS
+from elsllm_rl.agents.environment import make_agent_env
 
 META = torch.device("meta")
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -132,19 +132,19 @@ def test_int8_lm_refuses_to_leave_the_cpu():
 @pytest.mark.parametrize("agent", ["elsllm", "ppo", "lstm_ppo", "elsllm_train_input", "elsllm_train_llm"])
 def test_actor_critic_to_moves_the_learner(agent):
     cfg = load_config([f"agent={agent}", "lm=tiny", "window=8", "env_options={obs_mode: symbolic}"])
-    env = make_training_env(cfg, 2, 0)
+    env = make_agent_env(cfg, 2, 0)
     net = get_agent(agent).build(env, SimpleNamespace(**cfg))
     net.to(META)
     assert misplaced(net.operator, META) == []
-    if net.memory is not None:  # the ablations' LM, trained or frozen, goes with the learner
-        assert misplaced(net.memory, META) == []
+    if hasattr(net.hooks, "belief"):  # the ablations' LM, trained or frozen, goes with the learner
+        assert misplaced(net.hooks.belief, META) == []
 
 
 # ---------------------------------------------------------------- end to end on each device
 @pytest.mark.parametrize("device", DEVICES)
 def test_training_env_belief_runs_on_the_device(device):
     cfg = load_config(["agent=elsllm", "lm=tiny", "window=8", f"device={device}", "env_options={obs_mode: symbolic}"])
-    env = make_training_env(cfg, 2, 0)
+    env = make_agent_env(cfg, 2, 0)
     belief = next(t for t in env.transform if isinstance(t, BeliefTransform))
     td = env.rollout(4)
     assert belief.device == resolve_device(device)

@@ -4,24 +4,64 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict.nn import TensorDictSequential
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.data import Categorical
 from torchrl.envs import CatFrames, EnvBase, Transform
 from torchrl.modules import EGreedyModule, QValueModule
 
-from elsllm_rl.agents.common import observation_bounds
+from elsllm_rl.agents.actor_critic import observation_bounds
+from elsllm_rl.agents.base import one_process_only
+from elsllm_rl.agents.dtqn_loss import DTQNLoss
 from elsllm_rl.device import resolve_device
 from elsllm_rl.modules.dtqn import DTQNContextActor, DTQNetwork, DTQNSequenceQ
 
-__all__ = ["DTQNAgent", "build", "env_transforms"]
+__all__ = ["DTQNAgent", "build", "env_transforms", "validate"]
+
+#: DTQN's rule: one gradient step per environment step, from one process
+validate = one_process_only("dtqn", "updates once per environment step from one process")
 
 
 @dataclass
 class DTQNAgent:
+    """DTQN's networks and its loss (a :class:`~elsllm_rl.agents.base.TrainableAgent`).
+
+    Attributes:
+        net: the transformer Q-network.
+        sequence_q: the learner's Q over replayed slices.
+        policy: acting: context -> Q -> argmax -> epsilon-greedy.
+        exploration: the epsilon-greedy module (its schedule is stepped by the loop).
+        loss: the Q-learning loss; it holds the trained parameters (shared with ``policy``)
+            and the target network's.
+        eps_end: the final epsilon (what evaluation explores with when sampling).
+    """
+
     net: DTQNetwork
-    sequence_q: DTQNSequenceQ  # the learner's Q over replayed slices
-    policy: TensorDictSequential  # acting: context -> Q -> argmax -> epsilon-greedy
+    sequence_q: DTQNSequenceQ
+    policy: TensorDictSequential
     exploration: EGreedyModule
+    loss: DTQNLoss
+    eps_end: float = 0.1
+
+    #: DTQN learns Q-values, not a state-value critic
+    value_policy: TensorDictModuleBase | None = None
+
+    def trainable_parameters(self) -> list:
+        return list(self.loss.value_network_params.values(True, True))
+
+    def state_dict(self) -> dict:
+        return {"loss": self.loss.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+
+    def evaluation_policy(self) -> TensorDictModuleBase:
+        self.exploration.eps.fill_(self.eps_end)
+        return self.policy.eval()
+
+    def to(self, device: torch.device | str) -> DTQNAgent:
+        self.loss.to(device)
+        self.policy.to(device)
+        return self
 
 
 def env_transforms(cfg) -> list[Transform]:
@@ -56,4 +96,7 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
         QValueModule(action_space="categorical"),
         exploration,
     ).to(device)
-    return DTQNAgent(net=net, sequence_q=DTQNSequenceQ(net), policy=policy, exploration=exploration)
+    sequence_q = DTQNSequenceQ(net)
+    loss = DTQNLoss(sequence_q, gamma=cfg.gamma, double=cfg.dtqn_double_q).to(device)
+    return DTQNAgent(net=net, sequence_q=sequence_q, policy=policy, exploration=exploration, loss=loss,
+                     eps_end=float(cfg.dtqn_eps_end))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from torchrl.envs import EnvBase, Transform
 
-from elsllm_rl.agents.common import ActorCritic, build_actor_critic
+from elsllm_rl.agents.actor_critic import ActorCritic, build_actor_critic
 
 __all__ = ["build", "env_transforms"]
 

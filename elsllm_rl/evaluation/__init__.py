@@ -1,10 +1,10 @@
-"""Episode figures, the final-window summary, sample efficiency, run cost and training-curve plots."""
+"""Evaluation of trained runs: the agent rebuilt from its checkpoint, its episodes and GIF,
+and its critic's value error."""
 from __future__ import annotations
 
-from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
-from elsllm_rl.evaluation.plots import plot_runs, read_metrics
-from elsllm_rl.evaluation.run_cost import training_seconds
-from elsllm_rl.evaluation.sample_efficiency import frames_to_return, return_auc
+from elsllm_rl.evaluation.rollouts import envs_for_episodes, record_episode, run_episodes
+from elsllm_rl.evaluation.trained_agent import TrainedAgent, load_trained_agent
+from elsllm_rl.evaluation.value_error import value_errors
 
-__all__ = ["EpisodeLog", "finished_episodes", "frames_to_return", "plot_runs", "read_metrics", "return_auc",
-           "training_seconds"]
+__all__ = ["TrainedAgent", "envs_for_episodes", "load_trained_agent", "record_episode", "run_episodes",
+           "value_errors"]

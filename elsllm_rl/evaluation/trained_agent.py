@@ -5,14 +5,12 @@ import pathlib
 from dataclasses import dataclass
 from types import SimpleNamespace
 
-import torch
-from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
-from elsllm_rl.agents import get_agent
-from elsllm_rl.training.checkpoint import CHECKPOINT_NAME
-from elsllm_rl.training.config import default_config
-from elsllm_rl.training.training_env import make_training_env
+from elsllm_rl.agents import get_agent, make_agent_env
+from elsllm_rl.run import CHECKPOINT_NAME, RunDir, default_config
+from elsllm_rl.run.config import normalise_legacy
 
 __all__ = ["TrainedAgent", "load_trained_agent"]
 
@@ -58,33 +56,16 @@ def load_trained_agent(
     Raises:
         FileNotFoundError: no checkpoint in ``run_dir``.
     """
-    path = pathlib.Path(run_dir) / CHECKPOINT_NAME
-    if not path.is_file():
+    run = RunDir(run_dir)
+    if not run.has_checkpoint():
         raise FileNotFoundError(f"{str(run_dir)!r} holds no {CHECKPOINT_NAME}: not a run directory of recipes/train.py")
-    state = torch.load(path, weights_only=False, map_location="cpu")
+    state = run.load_checkpoint()
     # keys a checkpoint predates take their train.yaml defaults, as when resuming
-    cfg = {**default_config(), **state["config"], **(overrides or {})}
+    cfg = {**default_config(), **normalise_legacy(state["config"]), **(overrides or {})}
     cfg["device"] = "cpu"  # evaluation steps envs and the policy on the CPU, wherever the run trained
-    spec = get_agent(cfg["agent"])
-    env = make_training_env(cfg, num_envs, seed)
-    args = SimpleNamespace(**cfg)
-    if spec.loop == "dqn":
-        from elsllm_rl.training.dtqn_loss import DTQNLoss
-
-        agent = spec.build(env, args)
-        # the loss holds the trained parameters, shared with the acting policy
-        DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"]).load_state_dict(state["loss"])
-        agent.exploration.eps.fill_(cfg["dtqn_eps_end"])
-        policy = agent.policy
-        value_policy = None
-    else:
-        net = spec.build(env, args)
-        net.operator.load_state_dict(state["policy"])
-        if net.memory is not None:
-            net.memory.load_state_dict(state["memory"], strict=False)
-            net.memory.refresh()
-        policy = net.policy
-        value_policy = net.operator if net.memory is None else TensorDictSequential(net.memory, net.operator)
-        value_policy.eval()
-    policy.eval()
-    return TrainedAgent(config=cfg, env=env, policy=policy, frames=int(state["frames"]), value_policy=value_policy)
+    env = make_agent_env(cfg, num_envs, seed)
+    agent = get_agent(cfg["agent"]).build(env, SimpleNamespace(**cfg))
+    agent.load_state_dict(state)
+    policy = agent.evaluation_policy()
+    return TrainedAgent(config=cfg, env=env, policy=policy, frames=int(state["frames"]),
+                        value_policy=agent.value_policy)

@@ -10,7 +10,7 @@ from tensordict.utils import NestedKey
 
 __all__ = ["JohnsonLindenstraussProjection", "jl_failure_bound"]
 
-_SCALES = ("seed", "jl")
+_SCALES = ("paper", "jl")
 
 
 def jl_failure_bound(eps: float, d_emb: int) -> float:
@@ -30,21 +30,21 @@ class JohnsonLindenstraussProjection(TensorDictModuleBase):
     ``P`` has shape ``(d_emb, d_in)`` and is drawn once from ``seed``; it is a buffer and is
     never trained. Two variances are offered:
 
-    - ``scale="seed"`` (default, the ELSLLM paper): entries ~ N(0, d_in / d_emb), so
+    - ``scale="paper"`` (default, the ELSLLM paper's): entries ~ N(0, d_in / d_emb), so
       ``E||P d||^2 = d_in ||d||^2``;
     - ``scale="jl"`` (the JL lemma, HELM's std ``1/sqrt(d_emb)``): entries ~ N(0, 1/d_emb),
       so ``E||P d||^2 = ||d||^2``.
 
     :attr:`norm_factor` is that expected factor ``c = d_emb * variance``. The scale acts
     on the Hopfield retrieval like a temperature: with the dot-product similarity the
-    scores ``beta * E q`` grow with ``sqrt(c)``, so the seed scale at a given ``beta``
+    scores ``beta * E q`` grow with ``sqrt(c)``, so the paper's scale at a given ``beta``
     behaves like the JL scale at ``beta * sqrt(d_in)``. With cosine similarity the scale
     cancels.
 
     Args:
         in_features: ``d_in = d_a + d_o``, the token size.
         out_features: ``d_emb``, the LM's embedding width.
-        scale: ``"seed"`` or ``"jl"``.
+        scale: ``"paper"`` or ``"jl"``.
         seed: seed of the generator that draws ``P``.
         in_keys: the token key. Defaults to ``["token"]``.
         out_keys: the query key. Defaults to ``["query"]``.
@@ -63,7 +63,7 @@ class JohnsonLindenstraussProjection(TensorDictModuleBase):
         in_features: int,
         out_features: int,
         *,
-        scale: str = "seed",
+        scale: str = "paper",
         seed: int = 0,
         in_keys: list[NestedKey] | None = None,
         out_keys: list[NestedKey] | None = None,
@@ -79,7 +79,7 @@ class JohnsonLindenstraussProjection(TensorDictModuleBase):
         self.out_features = out_features
         self.scale = scale
         self.seed = seed
-        variance = in_features / out_features if scale == "seed" else 1.0 / out_features
+        variance = in_features / out_features if scale == "paper" else 1.0 / out_features
         generator = torch.Generator().manual_seed(int(seed))
         weight = torch.randn(out_features, in_features, generator=generator) * math.sqrt(variance)
         self.register_buffer("weight", weight)
@@ -87,7 +87,7 @@ class JohnsonLindenstraussProjection(TensorDictModuleBase):
     @property
     def norm_factor(self) -> float:
         """``c = d_emb * variance``, with ``E||P d||^2 = c ||d||^2``."""
-        return float(self.in_features) if self.scale == "seed" else 1.0
+        return float(self.in_features) if self.scale == "paper" else 1.0
 
     def project(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-1] != self.in_features:

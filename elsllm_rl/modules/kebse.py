@@ -21,7 +21,7 @@ def make_kebse(
     window: int | None = None,
     keep: int | None = None,
     layer: int = -1,
-    jlp_scale: str = "seed",
+    jlp_scale: str = "paper",
     similarity: str = "dot",
     fold: bool | str = "auto",
     top_k: int | None = None,
@@ -46,7 +46,7 @@ def make_kebse(
         window: LM context bound in tokens (``None``: 128, or the LM's position limit if smaller).
         keep: tokens kept at a window re-encode (default ``window // 4``).
         layer: the LM hidden state used as belief (``-1``: the last).
-        jlp_scale: ``"seed"`` (variance ``(d_a+d_o)/d_emb``) or ``"jl"`` (``1/d_emb``).
+        jlp_scale: ``"paper"`` (variance ``(d_a+d_o)/d_emb``) or ``"jl"`` (``1/d_emb``).
         similarity: ``"dot"`` (the paper) or ``"cosine"`` (HELM).
         fold: precompute ``E P`` and score tokens directly; ``"auto"`` folds when
             ``token_dim < d_emb``.

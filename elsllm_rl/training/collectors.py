@@ -24,7 +24,7 @@ from torchrl.envs import EnvBase
 
 from elsllm_rl.device import collector_devices
 from elsllm_rl.training.threads import available_cores
-from elsllm_rl.training.training_env import make_worker_env
+from elsllm_rl.agents import make_worker_env
 
 __all__ = ["COLLECTORS", "make_collector", "ray_available", "worker_failure"]
 

@@ -8,18 +8,19 @@ from torchrl.objectives import HardUpdate
 
 from elsllm_rl.agents import dtqn
 from elsllm_rl.envs import make_env
-from elsllm_rl.training import load_config, train
-from elsllm_rl.training.dqn_loop import (
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
+from elsllm_rl.training.dtqn import (
     exploration_frames,
     make_slice_buffer,
     planned_updates,
     sample_slices,
 )
-from elsllm_rl.training.dtqn_loss import DTQNLoss
+from elsllm_rl.agents.dtqn_loss import DTQNLoss
 
 SMALL = {"dtqn_context": 6, "dtqn_dim": 16, "dtqn_layers": 1, "dtqn_heads": 2, "dtqn_obs_embed": 2,
          "dtqn_gating": "residual", "dtqn_eps_start": 1.0, "dtqn_eps_end": 0.1, "dtqn_eps_fraction": 0.1,
-         "total_frames": 1000, "dtqn_prefill": 0}
+         "total_frames": 1000, "dtqn_prefill": 0, "gamma": 0.99, "dtqn_double_q": True}
 
 
 def _env_and_agent(num_envs=3, **kw):
@@ -144,7 +145,7 @@ def test_a_target_interval_the_run_never_reaches_is_warned(tmp_path, caplog):
         "dtqn_updates_per_step=0.25", "dtqn_target_update_frames=40", f"run_dir={tmp_path / 'run'}", "progress=false",
     ])
     assert planned_updates(cfg) == 4
-    with caplog.at_level("WARNING", logger="elsllm_rl.training.dqn_loop"):
+    with caplog.at_level("WARNING", logger="elsllm_rl.training.dtqn"):
         train(cfg)
     assert "target network is never refreshed" in caplog.text
     assert "dtqn_target_update_frames=40 is 10 updates (at dtqn_updates_per_step=0.25)" in caplog.text
@@ -177,7 +178,7 @@ def test_double_q_targets_value_the_online_argmax_with_the_target_network():
 
 
 def test_the_replay_buffer_is_checkpointed_and_restored_with_fresh_trajectory_ids(tmp_path):
-    from elsllm_rl.training.dqn_loop import load_replay, replay_state
+    from elsllm_rl.training.dtqn import load_replay, replay_state
 
     keys = ["agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
             "dtqn_prefill=16", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4",

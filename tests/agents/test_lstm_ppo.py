@@ -8,14 +8,15 @@ from torchrl.collectors import Collector
 from torchrl.modules import set_recurrent_mode
 
 from elsllm_rl.agents import get_agent
-from elsllm_rl.training import load_config, make_training_env
+from elsllm_rl.agents import make_agent_env
+from elsllm_rl.run import load_config
 
 
 @pytest.mark.parametrize("skip", [True, False])
 def test_recurrent_mode_replays_what_collection_computed(skip):
     """Logits recomputed over whole sequences (is_init resets inside) equal the step-by-step ones."""
     cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16", f"lstm_skip={str(skip).lower()}"])
-    env = make_training_env(cfg, 3, 0)
+    env = make_agent_env(cfg, 3, 0)
     net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
     first = next(m for m in net.operator.get_policy_head().modules() if isinstance(m, torch.nn.Linear))
     assert first.in_features == (32 + 16 if skip else 16)  # the actor's input width shows the skip

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elsllm_rl.evaluation.aggregate import (
+from elsllm_rl.analysis.aggregate import (
     iqm,
     probability_of_improvement,
     stratified_bootstrap_ci,

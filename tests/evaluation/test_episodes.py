@@ -5,7 +5,7 @@ import math
 import torch
 from tensordict import TensorDict
 
-from elsllm_rl.evaluation import EpisodeLog, finished_episodes, plot_runs
+from elsllm_rl.run import EpisodeLog, finished_episodes, plot_runs
 
 
 def test_finished_episodes_and_final_window(tmp_path):

@@ -6,7 +6,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from elsllm_rl.evaluation.figures import (
+from elsllm_rl.analysis.figures import (
     _bars,
     metric_curve,
     plot_metric_panels,
@@ -48,7 +48,7 @@ def test_the_task_grid_draws_a_floor_line_on_both_panels_of_its_task(tmp_path, m
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from elsllm_rl.evaluation import figures
+    from elsllm_rl.analysis import figures
 
     saved = []
     monkeypatch.setattr(figures, "save_figure", lambda fig, out: saved.append(fig) or pathlib.Path(out))
@@ -72,7 +72,7 @@ def test_the_task_grid_legend_names_every_agent_and_the_floor_once_whichever_pan
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from elsllm_rl.evaluation import figures
+    from elsllm_rl.analysis import figures
 
     saved = []
     monkeypatch.setattr(figures, "save_figure", lambda fig, out: saved.append(fig) or pathlib.Path(out))

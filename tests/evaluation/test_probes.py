@@ -9,16 +9,17 @@ import pytest
 import torch
 
 from elsllm_rl import BeliefTransform, make_env
-from elsllm_rl.evaluation.latents import SINCE_CAP, Target
-from elsllm_rl.evaluation.linear_probes import episode_split
-from elsllm_rl.evaluation.probe_data import ProbeData, collect_probe_data
-from elsllm_rl.evaluation.probe_features import (
+from elsllm_rl.probes.latents import SINCE_CAP, Target
+from elsllm_rl.probes.linear import episode_split
+from elsllm_rl.probes.data import ProbeData, collect_probe_data
+from elsllm_rl.probes.features import (
     FeatureSpec,
     belief_features,
     compute_features,
 )
-from elsllm_rl.evaluation.probes import run_probes
-from elsllm_rl.training import load_config, train
+from elsllm_rl.probes.scores import run_probes
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -78,7 +79,7 @@ class _HistoryEnv:
         import gymnasium as gym
         import numpy as np
 
-        from elsllm_rl.evaluation.latents import Target
+        from elsllm_rl.probes.latents import Target
 
         class HistoryEnv(gym.Env):
             latent_targets = (Target("sum3", "continuous"), Target("lag2", "discrete", 5))
@@ -198,7 +199,7 @@ def test_replayed_beliefs_equal_the_belief_transforms():
     is_init[:, 1:] = done[:, :-1]
     episode = (torch.cumsum(is_init.reshape(-1).long(), 0) - 1).reshape(is_init.shape)
     data = ProbeData(td["token"], is_init, episode, {}, (), num_actions=7)
-    replay = belief_features(data, {"lm": "tiny", "beta": 2.0, "window": 8, "jlp_scale": "seed", "similarity": "dot"})
+    replay = belief_features(data, {"lm": "tiny", "beta": 2.0, "window": 8, "jlp_scale": "paper", "similarity": "dot"})
     torch.testing.assert_close(replay, td["belief"], atol=1e-5, rtol=1e-5)
 
 

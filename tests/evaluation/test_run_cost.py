@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elsllm_rl.evaluation import training_seconds
+from elsllm_rl.analysis import training_seconds
 
 
 def test_a_paused_iteration_counts_at_the_cap_and_ordinary_ones_in_full():

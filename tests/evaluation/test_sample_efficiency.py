@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elsllm_rl.evaluation import frames_to_return, return_auc
+from elsllm_rl.analysis import frames_to_return, return_auc
 
 
 def test_frames_to_return_uses_an_episode_weighted_trailing_window():

@@ -7,7 +7,7 @@ from tensordict import TensorDict
 from elsllm_rl.modules import JohnsonLindenstraussProjection, jl_failure_bound
 
 
-@pytest.mark.parametrize("scale", ["seed", "jl"])
+@pytest.mark.parametrize("scale", ["paper", "jl"])
 @pytest.mark.parametrize("eps", [0.2, 0.3])
 def test_jl_lemma_holds_empirically(scale, eps):
     d_in, d_emb = 154, 384
@@ -24,7 +24,7 @@ def test_jl_lemma_holds_empirically(scale, eps):
 
 def test_norm_factor_is_the_expected_distortion():
     d_in, d_emb = 50, 300
-    for scale, c in (("seed", d_in), ("jl", 1.0)):
+    for scale, c in (("paper", d_in), ("jl", 1.0)):
         jlp = JohnsonLindenstraussProjection(d_in, d_emb, scale=scale, seed=1)
         assert jlp.norm_factor == c
         torch.testing.assert_close(jlp.weight.var().item(), (c / d_emb), rtol=0.05, atol=0)

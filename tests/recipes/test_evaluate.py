@@ -12,7 +12,8 @@ from PIL import Image
 
 from elsllm_rl.evaluation.rollouts import agent_view, run_episodes
 from elsllm_rl.evaluation.trained_agent import load_trained_agent
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = [

@@ -54,7 +54,7 @@ def test_plot_py(tmp_path):
     assert res.returncode == 0 and (tmp_path / "c.png").is_file()
     missing = _py("recipes/plot.py", f"{tmp_path}/nothing", "--out", f"{tmp_path}/d.png")
     assert missing.returncode == 2 and "not a run directory" in missing.stderr
-    from elsllm_rl.evaluation.plots import _label
+    from elsllm_rl.run.curves import _label
 
     assert _label(tmp_path / "r", "collector") == "PPO DoorKey-5x5 collector=local"
 

@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from elsllm_rl.agents import get_agent
-from elsllm_rl.training import load_config
+from elsllm_rl.run import load_config
 from elsllm_rl.training.collectors import make_collector, ray_available
-from elsllm_rl.training.training_env import make_training_env
+from elsllm_rl.agents.environment import make_agent_env
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["agent=elsllm", "lm=tiny", "window=8", "env_options={obs_mode: symbolic}", "num_envs=4", "rollout_len=8",
@@ -57,10 +57,10 @@ def _batches(cfg, net, iterations=3):
 def test_ray_batches_equal_multisync_batches_and_a_dead_worker_is_reported(ray_instance):
     import ray
 
-    from elsllm_rl.training.ppo_loop import _batches as run_batches
+    from elsllm_rl.training.ppo import _batches as run_batches
 
     local = load_config(TINY)
-    net = get_agent("elsllm").build(make_training_env(local, 2, 0), SimpleNamespace(**local))
+    net = get_agent("elsllm").build(make_agent_env(local, 2, 0), SimpleNamespace(**local))
     multi = _batches(local, net)
     remote = _batches(load_config([*TINY, "collector=ray"]), net)
     assert len(multi) == len(remote) == 3

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import pytest
 
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 
 TINY = [
     "agent=ppo", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=16", "minibatches=2", "epochs=1",

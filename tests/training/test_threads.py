@@ -3,7 +3,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from elsllm_rl.training import load_config, train
+from elsllm_rl.run import load_config
+from elsllm_rl.training import train
 from elsllm_rl.training.threads import available_cores, default_threads
 
 

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from elsllm_rl.modules import load_hf_model
-from elsllm_rl.training import ConfigMismatchError, load_config, train
+from elsllm_rl.run import ConfigMismatchError, load_config
+from elsllm_rl.training import train
 
 TINY = [
     "env=DoorKey-5x5",
@@ -102,9 +103,13 @@ def test_resume_keeps_only_checkpointed_rows(tmp_path):
 
 def test_mismatched_checkpoint_is_refused(tmp_path):
     train(_cfg(tmp_path, "agent=ppo", "total_frames=64"))
-    other = load_config([*TINY, "agent=ppo", "lr=0.001", "total_frames=128", f"resume={tmp_path / 'run'}"])
+    with pytest.raises(ConfigMismatchError, match="lr: the run has 0.0001, asked 0.001"):
+        load_config([*TINY, "agent=ppo", "lr=0.001", "total_frames=128", f"resume={tmp_path / 'run'}"])
+    # the checkpoint itself is checked too: one written by another config is refused
+    config = tmp_path / "run" / "config.json"
+    config.write_text(config.read_text().replace('"lr": 0.0001', '"lr": 0.002'))
     with pytest.raises(ConfigMismatchError, match="lr"):
-        train(other)
+        train(load_config([*TINY, "agent=ppo", "total_frames=128", f"resume={tmp_path / 'run'}"]))
     with pytest.raises(FileExistsError, match="resume="):
         train(_cfg(tmp_path, "agent=ppo", "total_frames=64"))
 
@@ -149,11 +154,17 @@ def test_checkpoint_from_before_a_new_key_resumes_at_its_default(tmp_path):
 def test_sequence_minibatches_normalise_advantages_over_the_whole_batch():
     from types import SimpleNamespace
 
-    from elsllm_rl.training.ppo_loop import _normalized, _sequence_minibatches
+    from elsllm_rl.agents import PPOHooks
+    from elsllm_rl.agents.ablations import TrainedBeliefHooks
+    from elsllm_rl.agents.actor_critic import ActorCritic
+    from elsllm_rl.training.ppo import _normalized
 
-    assert _sequence_minibatches(SimpleNamespace(recurrent=True, memory=None))
-    assert _sequence_minibatches(SimpleNamespace(recurrent=False, memory=object()))
-    assert not _sequence_minibatches(SimpleNamespace(recurrent=False, memory=None))
+    def net(recurrent, hooks):
+        return ActorCritic(None, None, None, None, recurrent=recurrent, hooks=hooks)
+
+    assert net(True, PPOHooks()).sequence_minibatches
+    assert net(False, TrainedBeliefHooks(belief=None)).sequence_minibatches
+    assert not net(False, PPOHooks()).sequence_minibatches
     adv = torch.zeros(4, 8, 1)
     adv[1, 3] = 5.0  # one rewarded step in one env sequence
     out = _normalized(adv)
@@ -172,11 +183,11 @@ def test_shared_trunk_loss_gives_the_two_operator_gradients(agent):
     from torchrl.objectives.value import GAE
 
     from elsllm_rl.agents import get_agent
-    from elsllm_rl.training import make_training_env
-    from elsllm_rl.training.ppo_loop import make_ppo_loss
+    from elsllm_rl.agents import make_agent_env
+    from elsllm_rl.training.ppo import make_ppo_loss
 
     cfg = load_config([f"agent={agent}", *TINY[:-1]])
-    env = make_training_env(cfg, 2, 0)
+    env = make_agent_env(cfg, 2, 0)
     net = get_agent(agent).build(env, SimpleNamespace(**cfg))
     collector = Collector(env, net.actor, frames_per_batch=32, total_frames=32, auto_register_policy_transforms=False)
     data = next(iter(collector)).reshape(2, -1)
@@ -196,7 +207,8 @@ def test_shared_trunk_loss_gives_the_two_operator_gradients(agent):
         return [p.grad.clone() if p.grad is not None else torch.zeros_like(p) for p in params]
 
     two_operators = ClipPPOLoss(net.actor, net.critic, **kwargs)
-    shared, trunk = make_ppo_loss({**cfg, "clip_eps": 0.2, "ent_coef": 0.01, "vf_coef": 0.5}, net)
+    shared = make_ppo_loss({**cfg, "clip_eps": 0.2, "ent_coef": 0.01, "vf_coef": 0.5}, net)
+    trunk = net.trunk
     reference = grads(two_operators)
     once = grads(lambda td: shared(trunk(td)))
     assert any(g.abs().sum() > 0 for g in once[:2])  # the trunk gets gradients
@@ -209,21 +221,23 @@ def test_settings_tuned_applies_the_sweeps_choice_for_the_agent(tmp_path):
 
     import yaml
 
-    from elsllm_rl.training.config import DEFAULT_CONFIG_DIR
+    from elsllm_rl.run import config_dir
 
     configs = tmp_path / "configs"
-    shutil.copytree(DEFAULT_CONFIG_DIR, configs)
+    shutil.copytree(config_dir(), configs)
     (configs / "tuned.yaml").unlink(missing_ok=True)
     with pytest.raises(ValueError, match="tuned.yaml has no settings for agent 'ppo' yet"):
         load_config(["agent=ppo", "settings=tuned"], config_dir=configs)
     (configs / "tuned.yaml").write_text(yaml.safe_dump(
-        {"ppo": {"configuration": "common", "settings": {"lr": 2.5e-4, "rollout_len": 128}}}))
+        {"ppo": {"minigrid": {"configuration": "common", "settings": {"lr": 2.5e-4, "rollout_len": 128}}}}))
+    with pytest.raises(ValueError, match="no settings for task family of 'ppo' 'procgen' yet"):
+        load_config(["agent=ppo", "env=procgen:maze", "settings=tuned"], config_dir=configs)
     helm = load_config(["agent=ppo", "env=Unlock"], config_dir=configs)
     tuned = load_config(["agent=ppo", "env=Unlock", "settings=tuned"], config_dir=configs)
     assert (helm["lr"], helm["rollout_len"]) == (3.0e-4, 64)  # HELM's Unlock settings (tasks.yaml)
     assert (tuned["lr"], tuned["rollout_len"]) == (2.5e-4, 128)  # the sweep's choice over them
     assert load_config(["agent=ppo", "settings=tuned", "lr=1e-3"], config_dir=configs)["lr"] == 1e-3
-    with pytest.raises(ValueError, match="settings must be one of helm, tuned"):
+    with pytest.raises(ValueError, match="settings must be one of per_task, tuned"):
         load_config(["settings=best"], config_dir=configs)
 
 
@@ -232,11 +246,11 @@ def test_settings_tuned_follows_same_as_to_another_agents_choice(tmp_path):
 
     import yaml
 
-    from elsllm_rl.training.config import DEFAULT_CONFIG_DIR
+    from elsllm_rl.run import config_dir
 
     configs = tmp_path / "configs"
-    shutil.copytree(DEFAULT_CONFIG_DIR, configs)
-    entries = {"elsllm": {"configuration": "common", "settings": {"lr": 7e-4, "epochs": 4}},
+    shutil.copytree(config_dir(), configs)
+    entries = {"elsllm": {"minigrid": {"configuration": "common", "settings": {"lr": 7e-4, "epochs": 4}}},
                "elsllm_train_input": {"same_as": "elsllm"}}
     (configs / "tuned.yaml").write_text(yaml.safe_dump(entries))
     ablation = load_config(["agent=elsllm_train_input", "env=Unlock", "settings=tuned"], config_dir=configs)

@@ -1,10 +1,12 @@
-# Configuration of recipes/train.py. Every key can be overridden on the command line as
-# key=value (e.g. agent=ppo env=Unlock seed=1 total_frames=300000). Per-task defaults
-# from HELM's published MiniGrid settings are in tasks.yaml and apply between this file
-# and the command line.
+# Configuration of a training run (recipes/train.py). Every key can be overridden on the
+# command line as key=value (e.g. agent=ppo env=Unlock seed=1 total_frames=300000).
+# Per-task defaults from HELM's published MiniGrid settings are in tasks.yaml and apply
+# between this file and the command line; with settings=tuned the tuning sweep's choice
+# (tuned.yaml) applies over them. A resumed run (resume=<run dir>) reads its own
+# config.json instead of these files.
 
 # --- what to train
-settings: helm           # helm: HELM's per-task settings (tasks.yaml) | tuned: also the tuning sweep's choice for the agent (tuned.yaml)
+settings: per_task       # per_task: HELM's per-task settings (tasks.yaml) | tuned: also the tuning sweep's choice for the agent and task family (tuned.yaml)
 agent: elsllm            # elsllm | ppo | lstm_ppo | helm | dtqn | elsllm_train_input | elsllm_train_llm
 env: DoorKey-5x5         # any id make_env accepts (RandomMaze, DoorKey-5x5, ..., procgen:maze)
 env_options: {}          # passed to make_env, e.g. {obs_mode: symbolic}
@@ -48,7 +50,7 @@ beta: 1.0                # ELSLLM's Hopfield inverse temperature (dot-product re
 helm_beta: 10.0          # HELM's (cosine retrieval)
 window: 128              # LM context bound in tokens
 lm_layer: -1             # the LM hidden state used as belief: -1 the last, k in 1..layers (docs/results/probes)
-jlp_scale: seed          # seed: variance (d_a+d_o)/d_emb | jl: 1/d_emb
+jlp_scale: paper         # paper: variance (d_a+d_o)/d_emb (the ELSLLM paper's) | jl: 1/d_emb
 similarity: dot          # dot (the paper) | cosine
 kebse_seed: 0            # seed of the projection P
 belief_step_kernel: decode  # decode (one-token path) | reference (the general pass; same function, for benchmarks)

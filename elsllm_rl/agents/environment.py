@@ -1,17 +1,17 @@
-"""The env an agent trains on: ``make_env`` plus the agent's own env transforms."""
+"""The env an agent acts in: ``make_env`` plus the agent's own env transforms."""
 from __future__ import annotations
 
 from types import SimpleNamespace
 
 from torchrl.envs import EnvBase
 
-from elsllm_rl.agents import get_agent
+from elsllm_rl.agents.registry import get_agent
 from elsllm_rl.envs import make_env
 
-__all__ = ["make_training_env", "make_worker_env"]
+__all__ = ["make_agent_env", "make_worker_env"]
 
 
-def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
+def make_agent_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
     """``make_env`` plus the agent's env transforms (the frozen belief for ELSLLM and HELM,
     ``is_init`` and the recurrent-state primer for LSTM-PPO).
 
@@ -19,9 +19,9 @@ def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
     (and their own frozen LM).
 
     Examples:
-        >>> from elsllm_rl.training import load_config
+        >>> from elsllm_rl.run import load_config
         >>> cfg = load_config(["agent=ppo", "env_options={obs_mode: symbolic}"])
-        >>> env = make_training_env(cfg, num_envs=2, seed=0)
+        >>> env = make_agent_env(cfg, num_envs=2, seed=0)
         >>> env.batch_size
         torch.Size([2])
     """
@@ -32,12 +32,12 @@ def make_training_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
 
 
 def make_worker_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
-    """:func:`make_training_env` for a collector worker, which also seeds the worker's torch
+    """:func:`make_agent_env` for a collector worker, which also seeds the worker's torch
     RNG with ``seed``: its policy samples actions from its own repeatable stream (a fresh
     process otherwise starts every worker from torch's one default seed).
 
     Examples:
-        >>> from elsllm_rl.training import load_config
+        >>> from elsllm_rl.run import load_config
         >>> cfg = load_config(["agent=ppo", "env_options={obs_mode: symbolic}"])
         >>> make_worker_env(cfg, num_envs=2, seed=100).batch_size
         torch.Size([2])
@@ -45,4 +45,4 @@ def make_worker_env(cfg: dict, num_envs: int, seed: int) -> EnvBase:
     import torch
 
     torch.manual_seed(seed)
-    return make_training_env(cfg, num_envs, seed)
+    return make_agent_env(cfg, num_envs, seed)

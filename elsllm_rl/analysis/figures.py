@@ -8,7 +8,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from elsllm_rl.evaluation.plots import (
+from elsllm_rl.run.curves import (
     AGENT_NAMES,
     _frames_formatter,
     agent_name,
@@ -16,7 +16,7 @@ from elsllm_rl.evaluation.plots import (
     save_figure,
     smoothed_curve,
 )
-from elsllm_rl.evaluation.statistics import bootstrap_ci
+from elsllm_rl.analysis.statistics import bootstrap_ci
 
 __all__ = ["AGENT_NAMES", "TASK_ABBREVIATIONS", "agent_name", "metric_curve", "plot_metric_panels", "plot_sweep", "plot_task_grid"]
 
@@ -30,7 +30,7 @@ TASK_ABBREVIATIONS = {
 def metric_curve(run_dir: str | pathlib.Path, grid: np.ndarray, key: str = "episode_return",
                  smooth: int = 5) -> np.ndarray:
     """A run's metrics column (the episode return by default) on a frame ``grid``
-    (:func:`~elsllm_rl.evaluation.plots.smoothed_curve`; NaN where the run never finished
+    (:func:`~elsllm_rl.run.curves.smoothed_curve`; NaN where the run never finished
     an episode)."""
     curve = smoothed_curve(read_metrics(run_dir), key, grid, smooth)
     return np.full(grid.shape, np.nan) if curve is None else curve
@@ -137,7 +137,7 @@ def plot_task_grid(
 
     Examples:
         >>> import pathlib, tempfile
-        >>> from elsllm_rl.evaluation.figures import plot_task_grid
+        >>> from elsllm_rl.analysis.figures import plot_task_grid
         >>> d = pathlib.Path(tempfile.mkdtemp())
         >>> _ = (d / "metrics.csv").write_text("frames,episode_return\\n2048,1.0\\n4096,3.0\\n")
         >>> _ = (d / "summary.json").write_text('{"final_return": 3.0}')

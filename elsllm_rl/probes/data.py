@@ -10,7 +10,7 @@ import torch
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from elsllm_rl.evaluation.latents import LatentReader, Target, latent_reader
+from elsllm_rl.probes.latents import LatentReader, Target, latent_reader
 
 __all__ = ["ProbeData", "collect_probe_data"]
 
@@ -61,14 +61,14 @@ def collect_probe_data(
     policy: str | pathlib.Path | None = None,
 ) -> ProbeData:
     """Runs a behaviour policy on ``num_envs`` envs for ``steps`` steps and records, for
-    every step, the token and the latent state (:mod:`~elsllm_rl.evaluation.latents`).
+    every step, the token and the latent state (:mod:`~elsllm_rl.probes.latents`).
 
     Args:
         env_id: a MiniGrid task or RandomMaze (any id ``make_env`` accepts but Procgen),
             or a built TorchRL env: a batch of ``num_envs`` in-process gymnasium envs
             (:class:`~elsllm_rl.envs.gymnasium_batch.GymnasiumBatchEnv`) with the
             ``token`` transform, whose envs state their latents
-            (:class:`~elsllm_rl.evaluation.latents.EnvLatents`) or are MiniGrid or
+            (:class:`~elsllm_rl.probes.latents.EnvLatents`) or are MiniGrid or
             RandomMaze envs. It is closed at the end.
         num_envs: envs stepped together (episodes run to their end or to the last step).
         steps: steps per env.

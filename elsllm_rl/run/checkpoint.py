@@ -1,4 +1,4 @@
-"""Checkpoints: policy, optimiser, config, frame count and RNG states, written atomically."""
+"""Checkpoints (policy, optimiser, config, frame count, RNG states) and JSON files, written atomically."""
 from __future__ import annotations
 
 import json
@@ -9,22 +9,21 @@ import random
 import numpy as np
 import torch
 
-from elsllm_rl.training.config import config_fingerprint, default_config
+from elsllm_rl.run.config import ConfigMismatchError, config_fingerprint, default_config
 
-__all__ = ["CHECKPOINT_NAME", "ConfigMismatchError", "load_checkpoint", "save_checkpoint"]
+__all__ = ["CHECKPOINT_NAME", "ConfigMismatchError", "load_checkpoint", "rng_states", "save_checkpoint",
+           "set_rng_states", "write_json"]
 
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
-class ConfigMismatchError(ValueError):
-    """A checkpoint was written by a run with another configuration."""
-
-
 def rng_states() -> dict:
+    """The torch, NumPy and Python RNG states (a checkpoint keeps them)."""
     return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
 
 
 def set_rng_states(state: dict) -> None:
+    """Restores :func:`rng_states`."""
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
@@ -40,11 +39,13 @@ def save_checkpoint(run_dir: pathlib.Path, state: dict) -> pathlib.Path:
     return path
 
 
-def load_checkpoint(run_dir: pathlib.Path, cfg: dict) -> dict:
-    """Loads a run's checkpoint and checks it was written by the same configuration.
+def load_checkpoint(run_dir: pathlib.Path, cfg: dict | None = None) -> dict:
+    """Loads a run's checkpoint (on the CPU) and, given ``cfg``, checks it was written by
+    the same configuration.
 
     Keys that do not change the model or the optimisation (``total_frames``,
-    ``num_workers``, logging) may differ.
+    ``num_workers``, logging) may differ; a key the checkpoint predates matches when
+    ``cfg`` keeps its ``train.yaml`` default.
 
     Raises:
         FileNotFoundError: no checkpoint in ``run_dir``.
@@ -55,6 +56,8 @@ def load_checkpoint(run_dir: pathlib.Path, cfg: dict) -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"resume={str(run_dir)!r}: no {CHECKPOINT_NAME} there")
     state = torch.load(path, weights_only=False, map_location="cpu")  # a GPU run resumes anywhere
+    if cfg is None:
+        return state
     saved, now = config_fingerprint(state["config"]), config_fingerprint(cfg)
     # A key the checkpoint predates matches when the run keeps its default value.
     defaults = default_config()
@@ -69,6 +72,7 @@ def load_checkpoint(run_dir: pathlib.Path, cfg: dict) -> dict:
 
 
 def write_json(path: pathlib.Path, obj: dict) -> None:
+    """``obj`` as indented, key-sorted JSON at ``path`` (temp file, then rename)."""
     path = pathlib.Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=float) + "\n")

@@ -7,13 +7,13 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from elsllm_rl.evaluation.linear_probes import (
+from elsllm_rl.probes.linear import (
     episode_split,
     probe_continuous,
     probe_discrete,
 )
-from elsllm_rl.evaluation.probe_data import ProbeData
-from elsllm_rl.evaluation.probe_features import FeatureSpec, compute_features
+from elsllm_rl.probes.data import ProbeData
+from elsllm_rl.probes.features import FeatureSpec, compute_features
 
 __all__ = ["run_probes"]
 
@@ -40,8 +40,8 @@ def run_probes(
         computation and its probes).
 
     Examples:
-        >>> from elsllm_rl.evaluation.probe_data import collect_probe_data
-        >>> from elsllm_rl.evaluation.probe_features import FeatureSpec
+        >>> from elsllm_rl.probes.data import collect_probe_data
+        >>> from elsllm_rl.probes.features import FeatureSpec
         >>> data = collect_probe_data("DoorKey-5x5", num_envs=4, steps=60, env_options={"obs_mode": "symbolic"})
         >>> rows = run_probes(data, [FeatureSpec("token (memory-free)", "token")])
         >>> sorted({r["metric"] for r in rows})

@@ -1,7 +1,7 @@
 """Feature sets a probe compares: beliefs of frozen LMs, the current token, frame stacks.
 
 Every feature set is a function of the recorded token sequences
-(:class:`~elsllm_rl.evaluation.probe_data.ProbeData`), so one collection serves them all:
+(:class:`~elsllm_rl.probes.data.ProbeData`), so one collection serves them all:
 a belief is recomputed by running the KEBSE (projection, Hopfield retrieval, frozen LM)
 over each env's tokens in order, with its context emptied at every episode start, exactly
 as :class:`~elsllm_rl.transforms.BeliefTransform` computes it during training.
@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import torch
 from tensordict import TensorDict
 
-from elsllm_rl.evaluation.probe_data import ProbeData
+from elsllm_rl.probes.data import ProbeData
 
 __all__ = ["BELIEF_GRID", "FeatureSpec", "compute_features", "default_feature_specs"]
 
@@ -49,7 +49,7 @@ class FeatureSpec:
         return hash((self.name, self.kind, tuple(sorted(self.options.items()))))
 
 
-_ELSLLM = {"lm": "minilm", "beta": 1.0, "jlp_scale": "seed", "similarity": "dot", "layer": -1}
+_ELSLLM = {"lm": "minilm", "beta": 1.0, "jlp_scale": "paper", "similarity": "dot", "layer": -1}
 _HELM = {"lm": "minilm", "beta": 10.0, "jlp_scale": "jl", "similarity": "cosine", "layer": -1, "observation_only": True}
 
 
@@ -115,7 +115,7 @@ def belief_features(data: ProbeData, options: dict, seed: int = 0) -> torch.Tens
     lm = FrozenLanguageModel(options["lm"], window=options.get("window"), layer=options.get("layer", -1), seed=seed,
                              model=model, start_cache=0)
     kebse = make_kebse(
-        tokens.shape[-1], lm, float(options["beta"]), jlp_scale=options.get("jlp_scale", "seed"),
+        tokens.shape[-1], lm, float(options["beta"]), jlp_scale=options.get("jlp_scale", "paper"),
         similarity=options.get("similarity", "dot"), retrieval_cache=16384, seed=seed,
     )
     n, t, _ = tokens.shape
@@ -134,7 +134,7 @@ def compute_features(data: ProbeData, spec: FeatureSpec, seed: int = 0, cache: d
     used by two feature sets (``ELSLLM h_t`` and ``token + ELSLLM h_t``) runs once.
 
     Examples:
-        >>> from elsllm_rl.evaluation.probe_data import collect_probe_data
+        >>> from elsllm_rl.probes.data import collect_probe_data
         >>> data = collect_probe_data("DoorKey-5x5", num_envs=2, steps=5, env_options={"obs_mode": "symbolic"})
         >>> compute_features(data, FeatureSpec("stack", "stack", {"k": 4})).shape
         torch.Size([2, 5, 616])

@@ -1,6 +1,14 @@
-"""Training configuration: YAML defaults, per-task defaults, command-line overrides."""
+"""A run's configuration: the shipped YAML defaults, per-task and tuned settings, overrides.
+
+Two ways in, one function: :func:`load_config` builds a new run's configuration from the
+YAML files shipped with the package (``elsllm_rl/run/configs``, read with
+``importlib.resources``, so an installed wheel trains from any directory) and, with
+``resume=<run dir>``, reads the run's own ``config.json`` instead, so that nothing in
+today's YAML files can change or block an old run.
+"""
 from __future__ import annotations
 
+import importlib.resources
 import pathlib
 from collections.abc import Sequence
 
@@ -8,9 +16,17 @@ import yaml
 
 from elsllm_rl.envs.factory import check_env_options, resolve_env_id
 
-__all__ = ["DEFAULT_CONFIG_DIR", "RUN_ONLY_KEYS", "config_fingerprint", "default_config", "load_config"]
+__all__ = [
+    "CONFIG_FILES", "ConfigMismatchError", "RUN_ONLY_KEYS", "SETTINGS", "config_dir", "config_fingerprint", "default_config",
+    "load_config", "normalise_legacy", "read_yaml", "resume_config", "tuned_settings",
+]
 
-DEFAULT_CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "recipes" / "configs"
+class ConfigMismatchError(ValueError):
+    """A resumed run was asked for another configuration than the one it was started with."""
+
+
+#: the YAML files of a configuration directory
+CONFIG_FILES = ("train.yaml", "tasks.yaml", "tuned.yaml", "sweep.yaml")
 
 #: keys that may differ between a run and its resumption (they do not change the model
 #: or the optimisation): a resumed run may extend its budget or change its workers.
@@ -20,25 +36,59 @@ RUN_ONLY_KEYS = frozenset(
      "ray_worker_gpus", "ray_worker_memory"}
 )
 
+#: what ``settings=`` accepts: ``per_task`` (HELM's published per-task settings, tasks.yaml)
+#: or ``tuned`` (also the tuning sweep's choice for the agent and task family, tuned.yaml)
+SETTINGS = ("per_task", "tuned")
+
+#: values older runs wrote under names since changed: ``(key, old) -> new``
+LEGACY_VALUES = {("settings", "helm"): "per_task", ("jlp_scale", "seed"): "paper"}
+
 #: keys whose value is one of a fixed set
 _CHOICES = {
     "encoder": ("auto", "vit"),
-    "jlp_scale": ("seed", "jl"),
+    "jlp_scale": ("paper", "jl"),
     "similarity": ("dot", "cosine"),
     "dtqn_gating": ("residual", "gru"),
     "belief_step_kernel": ("decode", "reference"),
     "lm_dtype": ("float32", "bfloat16", "int8"),
-    "settings": ("helm", "tuned"),
+    "settings": SETTINGS,
     "collector": ("local", "ray"),
 }
 #: the extra loggers ``loggers=`` accepts (torchrl.record.loggers)
 LOGGERS = ("tensorboard", "wandb", "csv")
 
 
-def default_config(config_dir: str | pathlib.Path | None = None) -> dict:
-    """The values of ``train.yaml``, before per-task defaults and overrides."""
-    config_dir = pathlib.Path(config_dir) if config_dir is not None else DEFAULT_CONFIG_DIR
-    return yaml.safe_load((config_dir / "train.yaml").read_text())
+def config_dir() -> pathlib.Path:
+    """The directory of the shipped YAML files (package data of ``elsllm_rl.run``)."""
+    return pathlib.Path(str(importlib.resources.files("elsllm_rl.run") / "configs"))
+
+
+def read_yaml(name: str, directory: str | pathlib.Path | None = None) -> dict:
+    """One YAML file of a configuration directory (the shipped one by default); ``{}`` when absent."""
+    path = pathlib.Path(directory if directory is not None else config_dir()) / name
+    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+
+
+def default_config(directory: str | pathlib.Path | None = None) -> dict:
+    """The values of ``train.yaml``, before per-task defaults and overrides.
+
+    Examples:
+        >>> cfg = default_config()
+        >>> cfg["agent"], cfg["settings"]
+        ('elsllm', 'per_task')
+    """
+    return read_yaml("train.yaml", directory)
+
+
+def normalise_legacy(cfg: dict) -> dict:
+    """``cfg`` with the values older runs wrote under old names renamed (``settings: helm``
+    is ``per_task``, ``jlp_scale: seed`` is ``paper``); a new dict.
+
+    Examples:
+        >>> normalise_legacy({"settings": "helm", "jlp_scale": "seed", "lr": 1e-3})
+        {'settings': 'per_task', 'jlp_scale': 'paper', 'lr': 0.001}
+    """
+    return {k: LEGACY_VALUES.get((k, v), v) if isinstance(v, str) else v for k, v in cfg.items()}
 
 
 def _parse_value(key: str, text: str, default):
@@ -71,15 +121,34 @@ def _parse_value(key: str, text: str, default):
     return value
 
 
-def load_config(
-    overrides: Sequence[str] = (), config_dir: str | pathlib.Path | None = None, base: dict | None = None
-) -> dict:
+def _parse_overrides(overrides: Sequence[str], known: dict) -> dict:
+    parsed: dict = {}
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"argument {item!r} is not key=value (for example agent=ppo env=Unlock seed=1)")
+        key, text = item.split("=", 1)
+        key = key.strip().lstrip("+")
+        if key not in known:
+            raise ValueError(f"unknown config key {key!r}; known keys: {', '.join(sorted(known))}")
+        parsed[key] = _parse_value(key, text, known[key])
+    return normalise_legacy(parsed)
+
+
+def load_config(overrides: Sequence[str] = (), config_dir: str | pathlib.Path | None = None) -> dict:
     """Builds a run's configuration.
 
-    ``train.yaml`` < ``tasks.yaml`` entry of the env < (with ``settings=tuned``) the
-    agent's entry of ``tuned.yaml``, the tuning sweep's choice < ``overrides``
-    (``key=value`` strings, values parsed as YAML). An unknown key, a malformed override or a bad
-    value raises ``ValueError`` naming it and what is accepted.
+    A new run: ``train.yaml`` < the env's ``tasks.yaml`` entry < (with ``settings=tuned``)
+    the agent's ``tuned.yaml`` entry for the env's family, the tuning sweep's choice <
+    ``overrides`` (``key=value`` strings, values parsed as YAML). With ``resume=<run dir>``:
+    the run's own ``config.json`` < ``overrides``, which may change only the run-only keys
+    (:data:`RUN_ONLY_KEYS`: the budget, workers, logging, where it runs) or repeat a value
+    the run already has. An unknown key, a malformed override or a bad value raises
+    ``ValueError`` naming it and what is accepted.
+
+    Args:
+        overrides: ``key=value`` strings.
+        config_dir: a directory with ``train.yaml``, ``tasks.yaml`` and ``tuned.yaml`` to
+            read instead of the shipped ones.
 
     Examples:
         >>> cfg = load_config(["agent=ppo", "env=Unlock", "seed=3", "total_frames=1e5"])
@@ -90,71 +159,115 @@ def load_config(
         ...
         ValueError: env_options='{obs_mode:symbolic}': YAML needs a space after the colon ...
     """
-    config_dir = pathlib.Path(config_dir) if config_dir is not None else DEFAULT_CONFIG_DIR
-    cfg = dict(base) if base is not None else default_config(config_dir)
-    tasks = yaml.safe_load((config_dir / "tasks.yaml").read_text()) or {}
-    parsed: dict = {}
-    for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"argument {item!r} is not key=value (for example agent=ppo env=Unlock seed=1)")
-        key, text = item.split("=", 1)
-        key = key.strip().lstrip("+")
-        if key not in cfg:
-            raise ValueError(f"unknown config key {key!r}; known keys: {', '.join(sorted(cfg))}")
-        parsed[key] = _parse_value(key, text, cfg[key])
+    defaults = default_config(config_dir)
+    parsed = _parse_overrides(overrides, defaults)
+    if parsed.get("resume"):
+        return resume_config(parsed["resume"], parsed, defaults)
+    cfg = dict(defaults)
     env_id = parsed.get("env", cfg["env"])
     short = resolve_env_id(str(env_id)).short_name
+    tasks = read_yaml("tasks.yaml", config_dir)
     for key, value in (tasks.get(short) or {}).items():
         if key not in cfg:
             raise ValueError(f"tasks.yaml sets unknown key {key!r} for {short}")
         cfg[key] = value
-    settings = parsed.get("settings", cfg.get("settings", "helm"))
-    if settings == "tuned":  # the tuning sweep's choice for the agent, over the per-task defaults
+    if parsed.get("settings", cfg["settings"]) == "tuned":
         agent = parsed.get("agent", cfg["agent"])
-        tuned = (yaml.safe_load((config_dir / "tuned.yaml").read_text()) or {}) if (
-            config_dir / "tuned.yaml").is_file() else {}
-        entry = _tuned_entry(tuned, agent)
-        for key, value in (entry.get("settings") or {}).items():
+        for key, value in tuned_settings(agent, str(env_id), config_dir).items():
             if key not in cfg:
                 raise ValueError(f"tuned.yaml sets unknown key {key!r} for {agent}")
             cfg[key] = value
     cfg.update(parsed)
-    _validate(cfg)
+    validate(cfg)
     return cfg
 
 
-def _tuned_entry(tuned: dict, agent: str) -> dict:
-    """``agent``'s entry of ``tuned.yaml``, following ``same_as: <agent>`` (an agent that was
-    not swept and takes another's choice, such as ELSLLM's ablations taking ELSLLM's)."""
-    seen = [agent]
+def resume_config(run_dir: str | pathlib.Path, parsed: dict, defaults: dict | None = None) -> dict:
+    """The configuration of the run in ``run_dir`` (its ``config.json``), with ``parsed``
+    overrides on its run-only keys; keys the run predates take their ``train.yaml``
+    default.
+
+    Raises:
+        FileNotFoundError: ``run_dir`` holds no ``config.json``.
+        ConfigMismatchError: an override changes a key that is not run-only (it would
+            make another run; the message names each and the run's value).
+    """
+    import json
+
+    path = pathlib.Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"resume={str(run_dir)!r}: no config.json there (not a run directory)")
+    defaults = default_config() if defaults is None else defaults
+    saved = normalise_legacy({**defaults, **json.loads(path.read_text())})
+    changed = sorted(k for k, v in parsed.items() if k not in RUN_ONLY_KEYS and saved.get(k) != v)
+    if changed:
+        details = ", ".join(f"{k}: the run has {saved.get(k)!r}, asked {parsed[k]!r}" for k in changed)
+        raise ConfigMismatchError(
+            f"resume={str(run_dir)!r}: a resumed run keeps its config.json; only the run-only keys "
+            f"({', '.join(sorted(RUN_ONLY_KEYS - {'resume', 'run_dir'}))}) may change ({details})"
+        )
+    cfg = {**saved, **parsed, "resume": str(run_dir)}
+    validate(cfg)
+    return cfg
+
+
+def tuned_settings(agent: str, env: str, config_dir: str | pathlib.Path | None = None) -> dict:
+    """The tuning sweep's settings for ``agent`` on ``env``'s task family (``minigrid``,
+    ``random_maze``, ``procgen``), from ``tuned.yaml``.
+
+    An entry ``same_as: <agent>`` takes another agent's entry (ELSLLM's ablations take
+    ELSLLM's); a family entry ``same_as: <family>`` takes another family's choice (a family
+    the sweep never ran on says so that way, in the file).
+
+    Raises:
+        ValueError: no entry for the agent or the family, or a ``same_as`` loop.
+
+    Examples:
+        >>> tuned_settings("elsllm_train_input", "Unlock")["lr"] == tuned_settings("elsllm", "Unlock")["lr"]
+        True
+    """
+    tuned = read_yaml("tuned.yaml", config_dir)
+    entry, agent_path = _follow(tuned, agent, "agent")
+    family = resolve_env_id(env).family
+    chosen, _ = _follow(entry, family, f"task family of {agent_path[-1]!r}")
+    return dict(chosen.get("settings") or {})
+
+
+def _follow(table: dict, name: str, what: str) -> tuple[dict, list[str]]:
+    """``table[name]``, following ``same_as`` links; the entry and the names visited."""
+    seen = [name]
     while True:
-        if agent not in tuned:
+        if name not in table:
             via = f" (reached by same_as from {seen[0]!r})" if len(seen) > 1 else ""
             raise ValueError(
-                f"settings=tuned: recipes/configs/tuned.yaml has no settings for agent {agent!r} yet{via} "
-                f"(tuned: {', '.join(tuned) or 'none'}); run recipes/study.py sweep, or use settings=helm"
+                f"settings=tuned: tuned.yaml has no settings for {what} {name!r} yet{via} "
+                f"(there: {', '.join(table) or 'none'}); run recipes/study.py sweep, or use settings=per_task"
             )
-        entry = tuned[agent] or {}
+        entry = table[name] or {}
         target = entry.get("same_as")
         if target is None:
-            return entry
+            return entry, seen
         if target in seen:
             raise ValueError(f"tuned.yaml: same_as loops ({' -> '.join([*seen, target])})")
-        if "settings" in entry:
-            raise ValueError(f"tuned.yaml: the entry of {agent!r} has both same_as and settings; keep one")
+        if len(entry) > 1:
+            raise ValueError(f"tuned.yaml: the entry of {name!r} has same_as and other keys; keep same_as alone")
         seen.append(target)
-        agent = target
+        name = target
 
 
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _validate(cfg: dict) -> None:
-    from elsllm_rl.agents import AGENTS
+def validate(cfg: dict) -> None:
+    """Checks every key's value, then the agent's own rules (``Agent.validate``).
 
-    if cfg["agent"] not in AGENTS:
-        raise ValueError(f"unknown agent {cfg['agent']!r}; accepted: {', '.join(AGENTS)}")
+    Raises:
+        ValueError: the first bad value, named with what is accepted.
+    """
+    from elsllm_rl.agents import get_agent
+
+    agent = get_agent(cfg["agent"])
     if not isinstance(cfg["env_options"], dict):
         raise ValueError(
             f"env_options must be a mapping, got {cfg['env_options']!r}; "
@@ -177,8 +290,6 @@ def _validate(cfg: dict) -> None:
     frames = cfg["num_envs"] * cfg["rollout_len"]
     if frames % cfg["minibatches"]:
         raise ValueError(f"num_envs*rollout_len={frames} must be a multiple of minibatches={cfg['minibatches']}")
-    if cfg["agent"] == "lstm_ppo" and cfg["num_envs"] % cfg["minibatches"]:
-        raise ValueError("lstm_ppo samples whole env sequences: num_envs must be a multiple of minibatches")
     for key in ("lr", "gamma", "gae_lambda", "clip_eps", "vf_coef", "max_grad_norm", "beta", "helm_beta", "ent_coef",
                 "weight_decay", "dtqn_lr"):
         if not _is_number(cfg[key]) or cfg[key] < 0:
@@ -193,9 +304,9 @@ def _validate(cfg: dict) -> None:
             raise ValueError(f"{key} must be true or false, got {cfg[key]!r}")
     if not isinstance(cfg["belief_start_cache"], int) or cfg["belief_start_cache"] < 0:
         raise ValueError(f"belief_start_cache must be an integer >= 0, got {cfg['belief_start_cache']!r}")
+    _validate_collector(cfg)
     from elsllm_rl.device import resolve_device
 
-    _validate_collector(cfg)
     # an unknown device, or a GPU this machine lacks
     if resolve_device(cfg["device"]).type != "cpu" and cfg["num_workers"] > 1 and cfg["collector"] == "local":
         raise ValueError(
@@ -210,23 +321,22 @@ def _validate(cfg: dict) -> None:
         raise ValueError(
             f"loggers must be a list of {', '.join(LOGGERS)} (e.g. loggers=[tensorboard]), got {cfg['loggers']!r}"
         )
-    if AGENTS[cfg["agent"]].uses_lm:
+    if agent.uses_lm:
         from elsllm_rl.modules.lm.loading import resolve_lm
 
         try:
             resolve_lm(cfg["lm"])
         except (FileNotFoundError, ImportError) as err:
             raise ValueError(str(err)) from None
+    agent.validate(cfg)
 
 
 def _validate_collector(cfg: dict) -> None:
     if cfg["collector"] != "ray":
         return
-    from elsllm_rl.training.collectors import ray_available
+    import importlib.util
 
-    if cfg["agent"] == "dtqn":
-        raise ValueError("collector=ray: dtqn updates once per environment step from one process; use collector=local")
-    if not ray_available():
+    if importlib.util.find_spec("ray") is None:
         raise ValueError("collector=ray needs Ray: pip install 'elsllm_rl[ray]' (scripts/setup.sh installs it)")
     if not _is_number(cfg["ray_worker_cpus"]) or cfg["ray_worker_cpus"] <= 0:
         raise ValueError(f"ray_worker_cpus must be a number > 0, got {cfg['ray_worker_cpus']!r}")
@@ -241,4 +351,4 @@ def _validate_collector(cfg: dict) -> None:
 
 def config_fingerprint(cfg: dict) -> dict:
     """The part of a config a checkpoint must match to be resumed."""
-    return {k: v for k, v in sorted(cfg.items()) if k not in RUN_ONLY_KEYS}
+    return {k: v for k, v in sorted(normalise_legacy(cfg).items()) if k not in RUN_ONLY_KEYS}

@@ -1,14 +1,15 @@
-"""Training curves: return, episode length and success rate against frames."""
+"""Training curves of run directories: return, episode length and success rate against frames."""
 from __future__ import annotations
 
-import csv
 import pathlib
 from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["AGENT_NAMES", "agent_name", "plot_runs", "read_metrics"]
+from elsllm_rl.run.metrics import read_metrics
+
+__all__ = ["AGENT_NAMES", "agent_name", "plot_runs", "save_figure", "smoothed_curve"]
 
 #: the agents' names as the seed writes them (legends and bar labels; runs keep the registry's names)
 AGENT_NAMES = {
@@ -28,18 +29,6 @@ def agent_name(agent: str) -> str:
 
 
 _PANELS = (("episode_return", "episode return"), ("episode_length", "episode length"), ("success_rate", "success rate"))
-
-
-def read_metrics(run_dir: str | pathlib.Path) -> dict[str, np.ndarray]:
-    """Columns of a run's ``metrics.csv`` as float arrays (empty cells are NaN)."""
-    path = pathlib.Path(run_dir) / "metrics.csv"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist: not a run directory")
-    with path.open() as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        raise ValueError(f"{path} has no rows yet")
-    return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]}
 
 
 def _label(run_dir: pathlib.Path, label_by: str | None = None) -> str:

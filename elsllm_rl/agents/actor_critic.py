@@ -1,17 +1,18 @@
-"""Pieces every agent shares: the feature trunk, the actor and critic heads."""
+"""The actor-critic every PPO agent trains: the feature trunk, the actor and critic heads."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.envs import EnvBase
-from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
+from torchrl.modules import ActorValueOperator, LSTMModule, ProbabilisticActor, ValueOperator
 
+from elsllm_rl.agents.base import PPOHooks
 from elsllm_rl.modules.encoders import ObservationEncoder
 
-__all__ = ["ActorCritic", "Concat", "FeatureNet", "build_actor_critic", "observation_bounds"]
+__all__ = ["ActorCritic", "Concat", "FeatureNet", "actor_head", "build_actor_critic", "critic_head", "observation_bounds"]
 
 
 class FeatureNet(nn.Module):
@@ -29,7 +30,7 @@ class FeatureNet(nn.Module):
 
 
 class Concat(nn.Module):
-    """Concatenate its inputs along the last dimension (a skip connection around a memory)."""
+    """Concatenate its inputs along the last dimension (a skip connection around the LSTM)."""
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         return torch.cat(inputs, dim=-1)
@@ -69,33 +70,60 @@ def observation_bounds(env: EnvBase, key="observation"):
 
 @dataclass
 class ActorCritic:
-    """What an agent builder returns."""
+    """A PPO agent's networks (a :class:`~elsllm_rl.agents.base.TrainableAgent`).
 
-    actor: ProbabilisticActor  # the policy the collector runs
-    critic: TensorDictModule  # the value network GAE and the loss use
+    Attributes:
+        actor: the policy operator (trunk and actor head).
+        critic: the value operator GAE and the loss use (trunk and critic head).
+        operator: both, sharing the trunk.
+        trunk: the shared part, run once per minibatch before the loss's heads.
+        recurrent: the trunk holds an LSTM (run in recurrent mode over sequences).
+        hooks: the learner hooks of a belief trained in the policy (the ablations);
+            the default does nothing.
+    """
+
+    actor: ProbabilisticActor
+    critic: TensorDictModule
     operator: ActorValueOperator
+    trunk: TensorDictModuleBase
     recurrent: bool = False
-    #: a belief computed by the policy and trained through the LM (the ablations)
-    memory: object | None = None
-    #: what the collector runs (default: ``actor``); the ablations prepend the memory
-    collect_policy: object | None = None
+    hooks: PPOHooks = field(default_factory=PPOHooks)
 
     @property
-    def policy(self):
-        return self.collect_policy if self.collect_policy is not None else self.actor
+    def policy(self) -> TensorDictModuleBase:
+        """What the collector runs."""
+        return self.hooks.collect_policy(self.actor)
+
+    @property
+    def value_policy(self) -> TensorDictModuleBase:
+        """The policy with the critic: acts as :attr:`policy` and writes ``state_value``."""
+        return self.hooks.value_policy(self.operator)
+
+    @property
+    def sequence_minibatches(self) -> bool:
+        """PPO's minibatches are whole env sequences (an LSTM, or a belief trained in the policy)."""
+        return bool(self.recurrent or self.hooks.sequence_minibatches)
+
+    def evaluation_policy(self) -> TensorDictModuleBase:
+        self.value_policy.eval()
+        return self.policy.eval()
 
     def to(self, device: torch.device | str) -> ActorCritic:
-        """Moves the actor-critic (and a memory trained through the LM) to ``device``."""
+        """Moves the actor-critic (and a belief trained in the policy) to ``device``."""
         self.operator.to(device)
-        if self.memory is not None:
-            self.memory.to(device)
+        self.hooks.to(device)
         return self
 
     def trainable_parameters(self) -> list:
-        params = list(self.operator.parameters())
-        if self.memory is not None:
-            params += [p for p in self.memory.parameters() if p.requires_grad]
-        return params
+        return list(self.operator.parameters()) + self.hooks.parameters()
+
+    def state_dict(self) -> dict:
+        return {"policy": self.operator.state_dict(), "trained_belief": self.hooks.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.operator.load_state_dict(state["policy"])
+        # "memory": the key of checkpoints written before the trained belief had its own name
+        self.hooks.load_state_dict(state.get("trained_belief", state.get("memory")))
 
 
 def build_actor_critic(
@@ -104,14 +132,15 @@ def build_actor_critic(
     belief_key: str | None = None,
     belief_dim: int | None = None,
     features: int = 256,
-    memory: TensorDictModule | None = None,
-    memory_out_key: str | None = None,
-    memory_skip: bool = False,
+    recurrent: LSTMModule | None = None,
+    recurrent_out_key: str | None = None,
+    recurrent_skip: bool = False,
     actor_hidden: int = 128,
     critic_hidden: int = 512,
     encoder_kind: str = "auto",
+    hooks: PPOHooks | None = None,
 ) -> ActorCritic:
-    """Encoder (⊕ belief) [→ memory] → actor and critic heads, as an ActorValueOperator.
+    """Encoder (⊕ belief) [→ LSTM] → actor and critic heads, as an ActorValueOperator.
 
     Args:
         env: the training env (its specs give the observation, belief and action sizes).
@@ -119,10 +148,11 @@ def build_actor_critic(
         belief_dim: its width (default: read from the env's spec; the ablations compute
             the belief in the policy, so the env has no spec for it).
         features: CNN output width.
-        memory: a recurrent module run on the features (LSTM-PPO), reading ``"features"``.
-        memory_out_key: the memory's output key.
-        memory_skip: the heads read ``concat(features, memory output)`` rather than the
-            memory output alone, as ELSLLM's heads read ``concat(features, belief)``.
+        recurrent: an LSTM run on the features (LSTM-PPO), reading ``"features"``.
+        recurrent_out_key: the LSTM's output key.
+        recurrent_skip: the heads read ``concat(features, LSTM output)`` rather than the
+            LSTM output alone, as ELSLLM's heads read ``concat(features, belief)``.
+        hooks: the learner hooks of a belief the policy computes and trains (the ablations).
     """
     shape, low, high = observation_bounds(env)
     encoder = ObservationEncoder(shape, low, high, features=features, kind=encoder_kind)
@@ -132,13 +162,13 @@ def build_actor_critic(
         width += belief_dim if belief_dim is not None else int(env.observation_spec[belief_key].shape[-1])
     trunk = TensorDictModule(FeatureNet(encoder), in_keys=in_keys, out_keys=["features"])
     head_key = "features"
-    if memory is not None:
-        trunk = TensorDictSequential(trunk, memory)
-        head_key = memory_out_key
-        memory_width = int(memory.lstm.hidden_size) if hasattr(memory, "lstm") else width
-        width = width + memory_width if memory_skip else memory_width
-        if memory_skip:
-            skip = TensorDictModule(Concat(), in_keys=["features", memory_out_key], out_keys=["head_input"])
+    if recurrent is not None:
+        trunk = TensorDictSequential(trunk, recurrent)
+        head_key = recurrent_out_key
+        hidden = int(recurrent.lstm.hidden_size)
+        width = width + hidden if recurrent_skip else hidden
+        if recurrent_skip:
+            skip = TensorDictModule(Concat(), in_keys=["features", recurrent_out_key], out_keys=["head_input"])
             trunk = TensorDictSequential(trunk, skip)
             head_key = "head_input"
     action_spec = env.full_action_spec[env.action_key]
@@ -157,5 +187,7 @@ def build_actor_critic(
         actor=operator.get_policy_operator(),
         critic=operator.get_value_operator(),
         operator=operator,
-        recurrent=memory is not None,
+        trunk=trunk,
+        recurrent=recurrent is not None,
+        hooks=hooks if hooks is not None else PPOHooks(),
     )

@@ -1,4 +1,8 @@
-"""The DTQN loop: epsilon-greedy collection, a replay buffer of trajectory slices, Q-learning."""
+"""DTQN's loop: epsilon-greedy collection, a replay buffer of trajectory slices, Q-learning.
+
+It trains the agents whose ``loop`` is ``"dqn"`` (DTQN): the agent brings its acting
+policy, its epsilon schedule and its loss (:class:`~elsllm_rl.agents.dtqn.DTQNAgent`).
+"""
 from __future__ import annotations
 
 import logging
@@ -12,24 +16,12 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SliceSampler
 from torchrl.objectives import HardUpdate
 
-from elsllm_rl.agents.dtqn import build as build_dtqn
+from elsllm_rl.agents import get_agent, make_agent_env
 from elsllm_rl.device import collector_devices, resolve_device
-from elsllm_rl.evaluation.episodes import EpisodeLog, finished_episodes
-from elsllm_rl.training.checkpoint import save_checkpoint, set_rng_states
-from elsllm_rl.training.dtqn_loss import DTQNLoss
-from elsllm_rl.training.run_files import (
-    MetricsWriter,
-    Progress,
-    close_loggers,
-    extra_loggers,
-    log_row,
-    mean_or_nan,
-    prepare_run_dir,
-    start_run_dir,
-    write_summary,
-)
+from elsllm_rl.run import EpisodeLog, RunDir, finished_episodes
+from elsllm_rl.run.checkpoint import set_rng_states
+from elsllm_rl.run.metrics import mean_or_nan
 from elsllm_rl.training.threads import default_threads
-from elsllm_rl.training.training_env import make_training_env
 
 __all__ = ["exploration_frames", "load_replay", "make_slice_buffer", "planned_updates", "replay_state",
            "sample_slices", "slice_mask", "target_update_interval", "train_dtqn"]
@@ -134,7 +126,7 @@ def exploration_frames(frames_before: int, frames_after: int, prefill: int) -> i
 
 
 def train_dtqn(cfg: dict) -> dict:
-    """Trains DTQN on ``cfg["env"]``; writes the same run files as the PPO agents.
+    """Trains ``cfg["agent"]`` (DTQN) on ``cfg["env"]``; writes the same run files as the PPO agents.
 
     Defaults follow DTQN's paper and code (``dtqn_*`` keys of train.yaml): context 50,
     2 layers, 8 heads, d_model 128, Adam 3e-4, 32 slices a batch, a 500k-step buffer, a
@@ -148,9 +140,8 @@ def train_dtqn(cfg: dict) -> dict:
     written before the buffer was kept resumes with an empty one, refilled without a second
     random prefill.
     """
-    run_dir, state = prepare_run_dir(cfg)
-    if cfg["num_workers"] != 1 or cfg.get("collector", "local") != "local":
-        raise ValueError("dtqn updates once per environment step from one process: use num_workers=1 and collector=local")
+    run = RunDir.of(cfg)
+    state = run.prepare(cfg)
     torch.set_num_threads(int(cfg.get("threads") or default_threads()))
     torch.manual_seed(cfg["seed"])
     interval = target_update_interval(cfg)
@@ -163,15 +154,15 @@ def train_dtqn(cfg: dict) -> dict:
 
     start_iteration = 0 if state is None else state["iteration"]
     frames_done = 0 if state is None else state["frames"]
-    env = make_training_env(cfg, cfg["num_envs"], cfg["seed"] * 1000 + start_iteration)
+    env = make_agent_env(cfg, cfg["num_envs"], cfg["seed"] * 1000 + start_iteration)
     device = resolve_device(cfg["device"])
-    agent = build_dtqn(env, SimpleNamespace(**cfg))
-    loss_module = DTQNLoss(agent.sequence_q, gamma=cfg["gamma"], double=cfg["dtqn_double_q"]).to(device)
+    agent = get_agent(cfg["agent"]).build(env, SimpleNamespace(**cfg))
+    loss_module = agent.loss
     target_updater = HardUpdate(loss_module, value_network_update_interval=interval)
-    optimizer = torch.optim.Adam(loss_module.value_network_params.values(True, True), lr=cfg["dtqn_lr"])
+    optimizer = torch.optim.Adam(agent.trainable_parameters(), lr=cfg["dtqn_lr"])
     episodes = EpisodeLog()
     if state is not None:
-        loss_module.load_state_dict(state["loss"])
+        agent.load_state_dict(state)
         optimizer.load_state_dict(state["optimizer"])
         episodes.load_state_dict(state["episodes"])
         agent.exploration.step(exploration_frames(0, frames_done, cfg["dtqn_prefill"]))
@@ -191,16 +182,15 @@ def train_dtqn(cfg: dict) -> dict:
         env, agent.policy, frames_per_batch=frames_per_batch, total_frames=remaining or frames_per_batch,
         init_random_frames=prefill, auto_register_policy_transforms=False, **collector_devices(device),
     )
-    start_run_dir(run_dir, cfg)
-    metrics = MetricsWriter(run_dir / "metrics.csv", start_iteration if state else None)
-    extra = extra_loggers(cfg, run_dir)
-    progress = Progress(cfg, frames_done, {"ret": "episode_return", "eps": "epsilon"})
+    run.start(cfg)
+    recorder = run.recorder(cfg, frames_done, start_iteration if state else None,
+                            {"ret": "episode_return", "eps": "epsilon"})
     iteration = start_iteration
     updates_done = 0 if state is None else state.get("updates", 0)
 
     def checkpoint():
-        save_checkpoint(run_dir, {
-            "loss": loss_module.state_dict(), "optimizer": optimizer.state_dict(), "config": cfg,
+        run.save_checkpoint({
+            **agent.state_dict(), "optimizer": optimizer.state_dict(), "config": cfg,
             "frames": frames_done, "iteration": iteration, "episodes": episodes.state_dict(), "updates": updates_done,
             "replay": replay_state(buffer),
         })
@@ -244,17 +234,13 @@ def train_dtqn(cfg: dict) -> dict:
                 "lr": cfg["dtqn_lr"], "epsilon": float(agent.exploration.eps),
                 "time_collect": collect_time, "time_update": update_time,
             }
-            metrics.write(row)
-            log_row(extra, row, frames_done)
-            progress.update(row, data.numel())
+            recorder.write(row, data.numel())
             if iteration % cfg["checkpoint_every"] == 0:
                 checkpoint()
             t_collect = time.perf_counter()
         checkpoint()
     finally:
-        progress.close()
-        metrics.close()
-        close_loggers(extra)
+        recorder.close()
         collector.shutdown()
-    return write_summary(cfg, run_dir, frames_done, episodes)
+    return run.finish(cfg, frames_done, episodes)
 

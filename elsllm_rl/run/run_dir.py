@@ -1,0 +1,192 @@
+"""A run directory: the one home of a run's files and of the rules about them.
+
+``config.json`` (the resolved configuration, written when the run starts), ``checkpoint.pt``
+(written atomically every ``checkpoint_every`` iterations and at the end), ``metrics.csv``
+(one row per iteration), ``summary.json`` (the paper's final-window figures, written when
+the run ends) and ``curves.png``. The training loops, evaluation and the experiment runner
+all go through :class:`RunDir`; its default name is built by :func:`run_name` alone.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import pathlib
+
+from elsllm_rl.run.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint, write_json
+from elsllm_rl.run.episodes import EpisodeLog
+from elsllm_rl.run.loggers import Progress, close_loggers, extra_loggers, log_row
+from elsllm_rl.run.metrics import MetricsWriter
+
+__all__ = ["DEFAULT_ROOT", "RunDir", "RunRecorder", "run_name"]
+
+logger = logging.getLogger(__name__)
+
+#: where runs go when the config names no directory
+DEFAULT_ROOT = pathlib.Path("runs")
+
+
+def run_name(agent: str, env: str, seed: int) -> str:
+    """A run directory's default name, ``<agent>_<env>_s<seed>`` with the env id made path-safe.
+
+    Examples:
+        >>> run_name("elsllm", "procgen:maze", 2)
+        'elsllm_procgen-maze_s2'
+    """
+    return f"{agent}_{str(env).replace('/', '-').replace(':', '-')}_s{seed}"
+
+
+class RunDir:
+    """The files of one training run.
+
+    Args:
+        path: the directory (it need not exist yet).
+
+    Examples:
+        >>> import tempfile
+        >>> run = RunDir.named(tempfile.mkdtemp(), "ppo", "Unlock", 0)
+        >>> run.path.name, run.is_finished(1000), run.summary() is None
+        ('ppo_Unlock_s0', False, True)
+    """
+
+    CONFIG = "config.json"
+    METRICS = "metrics.csv"
+    SUMMARY = "summary.json"
+    CURVES = "curves.png"
+
+    def __init__(self, path: str | pathlib.Path):
+        self.path = pathlib.Path(path)
+
+    def __repr__(self) -> str:
+        return f"RunDir({str(self.path)!r})"
+
+    @classmethod
+    def named(cls, root: str | pathlib.Path, agent: str, env: str, seed: int) -> RunDir:
+        """``root/<agent>_<env>_s<seed>``."""
+        return cls(pathlib.Path(root) / run_name(agent, env, seed))
+
+    @classmethod
+    def of(cls, cfg: dict) -> RunDir:
+        """The directory a config names: ``resume``, else ``run_dir``, else ``runs/<name>``."""
+        path = cfg.get("resume") or cfg.get("run_dir")
+        return cls(path) if path else cls.named(DEFAULT_ROOT, cfg["agent"], cfg["env"], cfg["seed"])
+
+    # ------------------------------------------------------------------ reading
+    @property
+    def checkpoint_path(self) -> pathlib.Path:
+        return self.path / CHECKPOINT_NAME
+
+    @property
+    def metrics_path(self) -> pathlib.Path:
+        return self.path / self.METRICS
+
+    def has_checkpoint(self) -> bool:
+        return self.checkpoint_path.is_file()
+
+    def read_config(self) -> dict:
+        """The run's ``config.json``.
+
+        Raises:
+            FileNotFoundError: the directory holds no ``config.json``.
+        """
+        path = self.path / self.CONFIG
+        if not path.is_file():
+            raise FileNotFoundError(f"{str(self.path)!r} holds no {self.CONFIG}: not a run directory")
+        return json.loads(path.read_text())
+
+    def summary(self) -> dict | None:
+        """The run's ``summary.json``, ``None`` before it has finished once."""
+        path = self.path / self.SUMMARY
+        return json.loads(path.read_text()) if path.is_file() else None
+
+    def is_finished(self, frames: int) -> bool:
+        """Whether the run has a summary covering at least ``frames`` frames."""
+        summary = self.summary()
+        return summary is not None and summary.get("frames", 0) >= frames
+
+    def load_checkpoint(self, cfg: dict | None = None) -> dict:
+        """The checkpoint's state (see :func:`~elsllm_rl.run.checkpoint.load_checkpoint`)."""
+        return load_checkpoint(self.path, cfg)
+
+    # ------------------------------------------------------------------ a run's life
+    def prepare(self, cfg: dict) -> dict | None:
+        """Before training: the checkpoint to continue from (``resume=``), or ``None``.
+
+        Reads only: nothing is written until :meth:`start`, which a loop calls once its
+        env and networks are built, so a run that fails to start leaves an existing
+        directory as it was.
+
+        Raises:
+            FileExistsError: a new run asked for a directory that holds a checkpoint
+                (pass ``resume=`` to continue it).
+        """
+        if cfg.get("resume"):
+            return self.load_checkpoint(cfg)
+        if self.has_checkpoint():
+            raise FileExistsError(
+                f"{self.path} already holds a run; pass resume={self.path} to continue it or choose another run_dir"
+            )
+        return None
+
+    def start(self, cfg: dict) -> None:
+        """Creates the directory and writes ``config.json``."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_json(self.path / self.CONFIG, cfg)
+
+    def recorder(self, cfg: dict, frames_done: int, resumed_iteration: int | None, postfix: dict[str, str]):
+        """What records the run's iterations (:class:`RunRecorder`)."""
+        return RunRecorder(self, cfg, frames_done, resumed_iteration, postfix)
+
+    def save_checkpoint(self, state: dict) -> pathlib.Path:
+        """Writes the checkpoint atomically (with the RNG states)."""
+        return save_checkpoint(self.path, state)
+
+    def finish(self, cfg: dict, frames: int, episodes: EpisodeLog) -> dict:
+        """Writes ``summary.json`` (the final-window figures) and ``curves.png``; returns the summary."""
+        summary = {
+            "agent": cfg["agent"],
+            "env": cfg["env"],
+            "seed": cfg["seed"],
+            "frames": frames,
+            "final_window": cfg["final_window"],
+            **episodes.final(frames, cfg["final_window"]),
+            "run_dir": str(self.path),
+        }
+        write_json(self.path / self.SUMMARY, summary)
+        try:
+            from elsllm_rl.run.curves import plot_runs
+
+            summary["curves"] = str(plot_runs([self.path], self.path / self.CURVES,
+                                              title=f"{cfg['agent']} on {cfg['env']}"))
+        except (ValueError, FileNotFoundError) as err:  # no rows yet
+            logger.warning("no curves: %s", err)
+        return summary
+
+
+class RunRecorder:
+    """Records a training run's iterations: ``metrics.csv``, the extra loggers and the progress bar.
+
+    Args:
+        run: the run directory.
+        cfg: the run's config (``loggers``, ``total_frames``, ``progress``).
+        frames_done: frames trained before (a resumed run).
+        resumed_iteration: the checkpoint's iteration when resuming (its later rows are
+            dropped from ``metrics.csv``), ``None`` for a new run.
+        postfix: bar label -> metrics key shown beside the bar.
+    """
+
+    def __init__(self, run: RunDir, cfg: dict, frames_done: int, resumed_iteration: int | None,
+                 postfix: dict[str, str]):
+        self.metrics = MetricsWriter(run.metrics_path, resumed_iteration)
+        self.loggers = extra_loggers(cfg.get("loggers") or [], run.path)
+        self.progress = Progress(cfg["total_frames"], frames_done, postfix, bar=cfg.get("progress", True))
+
+    def write(self, row: dict, frames: int) -> None:
+        """One iteration's row, which collected ``frames`` frames."""
+        self.metrics.write(row)
+        log_row(self.loggers, row, row["frames"])
+        self.progress.update(row, frames)
+
+    def close(self) -> None:
+        self.progress.close()
+        self.metrics.close()
+        close_loggers(self.loggers)
