@@ -25,22 +25,27 @@ import torch
 from tensordict import TensorDict
 
 from _doc import publish
+from _general_pass import use_general_pass
 from belief_throughput import collect_tokens
 
 from elsllm_rl.modules import FrozenLanguageModel, make_kebse
-from elsllm_rl.modules.lm.incremental import cpu_supports_bf16
+from elsllm_rl.modules.lm.decode_linear import cpu_supports_bf16
 
 WINDOW = 128
-VARIANTS = {  # name: FrozenLanguageModel options
-    "reference": {"step_kernel": "reference"},
-    "decode": {"step_kernel": "decode"},
-    "decode bf16": {"step_kernel": "decode", "lm_dtype": "bfloat16"},
-    "decode int8": {"step_kernel": "decode", "lm_dtype": "int8"},
+VARIANTS = {  # name: FrozenLanguageModel options ("general pass": the step before issue 12)
+    "reference": {"general pass": True},
+    "decode": {},
+    "decode bf16": {"lm_dtype": "bfloat16"},
+    "decode int8": {"lm_dtype": "int8"},
 }
 
 
 def build(options: dict, token_dim: int):
+    options = dict(options)
+    general = options.pop("general pass", False)
     lm = FrozenLanguageModel("minilm", window=WINDOW, **options)
+    if general:
+        use_general_pass(lm.kernel)
     return make_kebse(token_dim, lm, 1.0, retrieval_cache=16384)
 
 

@@ -28,7 +28,9 @@ import torch
 from torchrl.collectors import Collector
 
 from _doc import publish
+from _general_pass import use_general_pass
 
+from elsllm_rl import BeliefTransform
 from elsllm_rl.evaluation.trained_agent import load_trained_agent
 from elsllm_rl.run import load_config
 from elsllm_rl.training import train
@@ -42,8 +44,7 @@ BATCH = 16 * 128
 #: (label, trained agent, belief overrides)
 VARIANTS = [
     ("PPO (no memory)", "ppo", {}),
-    ("ELSLLM before (reference kernel, no start cache)", "elsllm",
-     {"belief_step_kernel": "reference", "belief_start_cache": 0}),
+    ("ELSLLM before (reference kernel, no start cache)", "elsllm", {"general pass": True, "belief_start_cache": 0}),
     ("ELSLLM", "elsllm", {}),
     ("ELSLLM, lm_dtype=bfloat16", "elsllm", {"lm_dtype": "bfloat16"}),
     ("ELSLLM, lm_dtype=int8", "elsllm", {"lm_dtype": "int8"}),
@@ -65,7 +66,13 @@ def train_agent(agent: str, frames: int, root: str) -> dict:
 
 def collect_seconds(run_dir: str, overrides: dict, batches: int) -> float:
     """Seconds per 2,048-frame batch of the trained policy's collection (after 2 warm-up batches)."""
+    overrides = dict(overrides)
+    general = overrides.pop("general pass", False)
     agent = load_trained_agent(run_dir, num_envs=16, seed=4242, overrides=overrides)
+    if general:  # the belief step before issue 12
+        for transform in agent.env.transform.modules():
+            if isinstance(transform, BeliefTransform):
+                use_general_pass(transform.lm.kernel)
     collector = Collector(agent.env, agent.policy, frames_per_batch=BATCH, total_frames=BATCH * (batches + 2),
                           auto_register_policy_transforms=False)
     times, t = [], time.perf_counter()

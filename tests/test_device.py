@@ -6,55 +6,29 @@ has (the CPU here; the GPU too where there is one).
 """
 from __future__ import annotations
 
-import dataclasses
 from types import SimpleNamespace
 
 import pytest
 import torch
 
 from elsllm_rl import ActionObservationToken, BeliefTransform, make_env
-from elsllm_rl.agents import get_agent
+from elsllm_rl.agents import get_agent, make_agent_env
 from elsllm_rl.device import collector_devices, resolve_device
-from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+from elsllm_rl.modules.lm.language_model import FrozenLanguageModel, LanguageModel
 from elsllm_rl.modules.lm.loading import load_hf_model
 from elsllm_rl.run import load_config
 from elsllm_rl.run.config import RUN_ONLY_KEYS
-from elsllm_rl.agents.environment import make_agent_env
 
 META = torch.device("meta")
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-
-
-def kernel_tensors(kernel) -> dict[str, torch.Tensor]:
-    """Every tensor the incremental kernel computes with: weights, fast-path copies, caches."""
-    out = {"length": kernel.length}
-    w = kernel.weights
-    for field in dataclasses.fields(w):
-        value = getattr(w, field.name)
-        if isinstance(value, torch.Tensor):
-            out[f"weights.{field.name}"] = value
-    for i, blk in enumerate(w.blocks):
-        for field in dataclasses.fields(blk):
-            out[f"block{i}.{field.name}"] = getattr(blk, field.name)
-    for i, fast in enumerate(kernel._decode_blocks):
-        for name in ("qkv", "out", "fc", "proj"):
-            lin = getattr(fast, name)
-            out[f"decode{i}.{name}.bias"] = lin.bias
-            if hasattr(lin, "weight_t"):
-                out[f"decode{i}.{name}.weight_t"] = lin.weight_t
-    if kernel.batch_size:
-        out["history"] = kernel.history
-        for i, (k, v) in enumerate(zip(kernel.keys, kernel.values, strict=True)):
-            out[f"keys{i}"], out[f"values{i}"] = k, v
-    return out
 
 
 def misplaced(module: torch.nn.Module, device: torch.device) -> list[str]:
     """Names of the parameters, buffers and kernel tensors of ``module`` not on ``device``."""
     wrong = [n for n, t in [*module.named_parameters(), *module.named_buffers()] if t.device != device]
     for name, sub in module.named_modules():
-        if isinstance(sub, FrozenLanguageModel):
-            wrong += [f"{name}.kernel.{n}" for n, t in kernel_tensors(sub.kernel).items() if t.device != device]
+        if isinstance(sub, LanguageModel):
+            wrong += [f"{name}.kernel.{n}" for n, t in sub.kernel.tensors().items() if t.device != device]
     return wrong
 
 
@@ -108,7 +82,7 @@ def test_belief_transform_move_reaches_every_tensor():
     belief.to(META)
     assert belief.device == META
     assert misplaced(belief.kebse, META) == []
-    assert belief.lm.kernel.keys[0].shape[0] == 2  # the per-env caches moved, not dropped
+    assert belief.lm.kernel.cache.keys[0].shape[0] == 2  # the per-env caches moved, not dropped
     # the process-wide cached frozen model is not moved in place: other users keep it on the CPU
     assert next(load_hf_model("tiny", 0).parameters()).device == torch.device("cpu")
 

@@ -21,7 +21,7 @@ from torchrl.envs import EnvBase, InitTracker, Transform
 from elsllm_rl.agents.actor_critic import ActorCritic, build_actor_critic
 from elsllm_rl.agents.base import PPOHooks, one_process_only
 from elsllm_rl.modules.jlp import JohnsonLindenstraussProjection
-from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+from elsllm_rl.modules.lm.language_model import FrozenLanguageModel, TrainableLanguageModel
 from elsllm_rl.modules.lm.loading import TINY_CONFIGS, build_random_lm, resolve_lm
 from elsllm_rl.modules.lm.transfo_xl import is_transfo_xl_dir
 from elsllm_rl.modules.trainable_belief import TrainableBelief
@@ -163,7 +163,7 @@ def build_train_llm(env: EnvBase, cfg) -> ActorCritic:
     _check_recomputable(cfg.lm)
     model = build_random_lm(cfg.lm, seed=cfg.kebse_seed)
     model.requires_grad_(True)
-    lm = FrozenLanguageModel(cfg.lm, window=cfg.window, seed=cfg.kebse_seed, model=model)
+    lm = TrainableLanguageModel(model, cfg.lm, window=cfg.window, seed=cfg.kebse_seed)
     d_in = int(env.observation_spec["token"].shape[-1])
     jlp = JohnsonLindenstraussProjection(d_in, lm.width, scale=cfg.jlp_scale, seed=cfg.kebse_seed)
     return _finish(env, cfg, TrainableBelief(_JLPMap(jlp), lm))

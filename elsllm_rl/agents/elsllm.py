@@ -22,7 +22,6 @@ def env_transforms(cfg) -> list[Transform]:
             jlp_scale=cfg.jlp_scale,
             similarity=cfg.similarity,
             seed=cfg.kebse_seed,
-            step_kernel=cfg.belief_step_kernel,
             start_cache=cfg.belief_start_cache,
             lm_dtype=cfg.lm_dtype,
             device=getattr(cfg, "device", None),

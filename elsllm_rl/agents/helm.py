@@ -27,7 +27,6 @@ def env_transforms(cfg) -> list[Transform]:
             jlp_scale="jl",
             similarity="cosine",
             seed=cfg.kebse_seed,
-            step_kernel=cfg.belief_step_kernel,
             start_cache=cfg.belief_start_cache,
             lm_dtype=cfg.lm_dtype,
             device=getattr(cfg, "device", None),

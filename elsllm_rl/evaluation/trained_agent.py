@@ -49,7 +49,7 @@ def load_trained_agent(
         num_envs: envs of the evaluation env batch.
         seed: seed of the evaluation envs (env ``i`` gets ``seed + i``).
         overrides: config keys to change before the env is built, for the belief's
-            execution (``belief_step_kernel``, ``belief_start_cache``, ``lm_dtype``); the
+            execution (``belief_start_cache``, ``lm_dtype``); the
             networks' shapes must not change. The agent is rebuilt on the CPU, also for a
             run trained with ``device=cuda``.
 

@@ -1,4 +1,4 @@
-"""TensorDict modules of the ELSLLM pipeline: JLP, Hopfield retrieval, frozen LM, KEBSE."""
+"""TensorDict modules of the ELSLLM pipeline: JLP, Hopfield retrieval, the LMs, KEBSE."""
 from __future__ import annotations
 
 from elsllm_rl.modules.hopfield import HopfieldRetrieval

@@ -8,7 +8,7 @@ from tensordict.utils import NestedKey
 
 from elsllm_rl.modules.hopfield import HopfieldRetrieval
 from elsllm_rl.modules.jlp import JohnsonLindenstraussProjection
-from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+from elsllm_rl.modules.lm.language_model import FrozenLanguageModel
 
 __all__ = ["make_kebse"]
 

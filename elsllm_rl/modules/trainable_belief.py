@@ -6,7 +6,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+from elsllm_rl.modules.lm.language_model import LanguageModel
 from elsllm_rl.modules.lm.sequence import recompute_over_slices
 
 __all__ = ["TrainableBelief"]
@@ -28,7 +28,7 @@ class TrainableBelief(TensorDictModuleBase):
         lm: the LM (frozen and pre-trained for TrainInput; random and trainable for TrainLLM).
     """
 
-    def __init__(self, input_map: nn.Module, lm: FrozenLanguageModel):
+    def __init__(self, input_map: nn.Module, lm: LanguageModel):
         super().__init__()
         self.input_map = input_map
         self.lm = lm
@@ -37,11 +37,7 @@ class TrainableBelief(TensorDictModuleBase):
 
     @property
     def window(self) -> int:
-        return self.lm.kernel.window
-
-    @property
-    def keep(self) -> int:
-        return self.lm.kernel.keep
+        return self.lm.window
 
     def trainable_state_dict(self) -> dict:
         """The trained parameters only (a frozen pre-trained LM is not saved)."""
@@ -78,6 +74,6 @@ class TrainableBelief(TensorDictModuleBase):
         e = self.input_map(seq)
         p = 0 if prefix is None else prefix.shape[1]
         return recompute_over_slices(
-            self.lm.sequence, e[:, p:], steps, self.window, self.keep,
+            self.lm.sequence, e[:, p:], steps, self.lm.schedule,
             prefix_embeddings=None if p == 0 else e[:, :p],
         )

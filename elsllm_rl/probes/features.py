@@ -104,7 +104,7 @@ def _stack(tokens: torch.Tensor, episode: torch.Tensor, k: int) -> torch.Tensor:
 def belief_features(data: ProbeData, options: dict, seed: int = 0) -> torch.Tensor:
     """``(N, T, d_emb)`` beliefs of the recorded tokens under the KEBSE ``options``."""
     from elsllm_rl.modules.kebse import make_kebse
-    from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+    from elsllm_rl.modules.lm.language_model import FrozenLanguageModel
     from elsllm_rl.modules.lm.loading import build_random_lm
 
     tokens = data.observation_tokens if options.get("observation_only") else data.tokens

@@ -32,7 +32,7 @@ CONFIG_FILES = ("train.yaml", "tasks.yaml", "tuned.yaml", "sweep.yaml")
 #: or the optimisation): a resumed run may extend its budget or change its workers.
 RUN_ONLY_KEYS = frozenset(
     {"total_frames", "run_dir", "resume", "checkpoint_every", "loggers", "progress", "threads", "num_workers",
-     "belief_step_kernel", "belief_start_cache", "device", "collector", "ray_address", "ray_worker_cpus",
+     "belief_start_cache", "device", "collector", "ray_address", "ray_worker_cpus",
      "ray_worker_gpus", "ray_worker_memory"}
 )
 
@@ -49,7 +49,6 @@ _CHOICES = {
     "jlp_scale": ("paper", "jl"),
     "similarity": ("dot", "cosine"),
     "dtqn_gating": ("residual", "gru"),
-    "belief_step_kernel": ("decode", "reference"),
     "lm_dtype": ("float32", "bfloat16", "int8"),
     "settings": SETTINGS,
     "collector": ("local", "ray"),

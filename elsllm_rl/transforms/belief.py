@@ -15,7 +15,7 @@ from torchrl.envs.transforms.utils import _get_reset
 from elsllm_rl.modules.hopfield import _check_beta
 from elsllm_rl.modules.jlp import JohnsonLindenstraussProjection
 from elsllm_rl.modules.kebse import make_kebse
-from elsllm_rl.modules.lm.frozen import FrozenLanguageModel
+from elsllm_rl.modules.lm.language_model import FrozenLanguageModel
 from elsllm_rl.transforms.token import missing_key_error
 
 __all__ = ["BeliefTransform"]
@@ -45,8 +45,9 @@ class BeliefTransform(Transform):
         token_dim: ``d_a + d_o``; read from the parent's spec when ``None``.
         **kebse_kwargs: the other options of :func:`~elsllm_rl.modules.make_kebse`
             (``keep``, ``layer``, ``jlp_scale``, ``similarity``, ``fold``, ``top_k``,
-            ``chunk_size``, ``retrieval_cache``, ``seed``) and of the LM (``step_kernel``,
-            ``start_cache``, ``lm_dtype``, ``device``). ``retrieval_cache`` defaults to 16384 here: the retrieval of
+            ``chunk_size``, ``retrieval_cache``, ``seed``) and of the LM (``model``: a model
+            of ``lm``'s architecture to run frozen instead of ``lm``'s weights, ``start_cache``,
+            ``lm_dtype``, ``device``). ``retrieval_cache`` defaults to 16384 here: the retrieval of
             a token seen before is looked up, not recomputed; ``start_cache`` to 1024: the
             LM pass of an episode's first token seen before is looked up too, so a reset
             of a few envs rarely costs a pass over the LM's weights. ``device`` (default the
@@ -80,7 +81,7 @@ class BeliefTransform(Transform):
             raise ValueError(f"BeliefTransform takes one in_key and one out_key, got {in_keys}, {out_keys}")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
         allowed = {"keep", "layer", "jlp_scale", "similarity", "fold", "top_k", "chunk_size", "retrieval_cache", "seed",
-                   "step_kernel", "start_cache", "lm_dtype", "device"}
+                   "start_cache", "lm_dtype", "device", "model"}
         unknown = sorted(set(kebse_kwargs) - allowed)
         if unknown:
             raise TypeError(f"BeliefTransform got unknown option(s) {unknown}; accepted: {sorted(allowed)}")
@@ -89,7 +90,7 @@ class BeliefTransform(Transform):
         # The LM is built now (it fixes the belief width); the projection once d_in is known.
         self.lm = FrozenLanguageModel(
             lm, window=window, keep=kebse_kwargs.pop("keep", None), layer=kebse_kwargs.pop("layer", -1),
-            seed=seed, out_keys=["belief"], step_kernel=kebse_kwargs.pop("step_kernel", "decode"),
+            seed=seed, out_keys=["belief"], model=kebse_kwargs.pop("model", None),
             start_cache=kebse_kwargs.pop("start_cache", 1024), lm_dtype=kebse_kwargs.pop("lm_dtype", "float32"),
             device=kebse_kwargs.pop("device", None),
         )

@@ -142,13 +142,22 @@ def test_minilm_incremental_equals_recompute():
     _check_incremental_equals_recompute(lm, 10, 4, steps=24, batch=2)
 
 
-def test_decode_kernel_equals_the_reference_kernel():
-    import torch
+def _general_pass_step(kernel, e):
+    """The step as the general causal pass computes it for one token (the kernel before
+    the one-token decode path): the reference the decode step must equal."""
+    env_rows = torch.arange(kernel.batch_size)
+    length = kernel.admit(e, None, env_rows)
+    h = kernel.encode(e[:, None], length, None)[:, 0]
+    kernel.cache.advance(env_rows)
+    return h
 
+
+@pytest.mark.parametrize("lm_name", ["tiny", "tiny-gpt2"])
+def test_decode_step_equals_the_general_causal_pass(lm_name):
     from elsllm_rl.modules import FrozenLanguageModel
 
-    a = FrozenLanguageModel("tiny", window=8, keep=3, step_kernel="decode")
-    b = FrozenLanguageModel("tiny", window=8, keep=3, step_kernel="reference")
+    a = FrozenLanguageModel(lm_name, window=8, keep=3)
+    b = FrozenLanguageModel(lm_name, window=8, keep=3)
     torch.manual_seed(0)
     for lm in (a, b):
         lm.allocate(3)
@@ -157,7 +166,7 @@ def test_decode_kernel_equals_the_reference_kernel():
         mask = torch.tensor([t % 7 == 0, t % 5 == 0, False])
         a.reset(mask)
         b.reset(mask)
-        torch.testing.assert_close(a.kernel.step(e), b.kernel.step(e), atol=1e-5, rtol=0)
+        torch.testing.assert_close(a.kernel.step(e), _general_pass_step(b.kernel, e), atol=1e-5, rtol=0)
 
 
 def test_start_cache_skips_the_lm_and_changes_nothing():
@@ -177,11 +186,11 @@ def test_start_cache_skips_the_lm_and_changes_nothing():
             outs[id(lm)].append(lm.kernel.step(firsts))  # the same first tokens every episode
             for t in range(10):
                 outs[id(lm)].append(lm.kernel.step(torch.full((2, lm.width), 0.01 * (t + episode))))
-    assert cached.kernel.start_cache_hits == 4  # episodes 2 and 3, two envs each
+    assert cached.kernel.start_cache.hits == 4  # episodes 2 and 3, two envs each
     for x, y in zip(outs[id(cached)], outs[id(plain)], strict=True):
         torch.testing.assert_close(x, y, atol=1e-6, rtol=0)
     cached.refresh()
-    assert len(cached.kernel._start_cache) == 0  # new weights: the remembered passes are gone
+    assert len(cached.kernel.start_cache) == 0  # new weights: the remembered passes are gone
 
 
 @pytest.mark.parametrize(("dtype", "min_cos"), [("bfloat16", 0.999), ("int8", 0.98)])
@@ -208,5 +217,3 @@ def test_unknown_lm_dtype_is_refused():
 
     with pytest.raises(ValueError, match="lm_dtype must be one of"):
         FrozenLanguageModel("tiny", window=16, lm_dtype="float16")
-    with pytest.raises(ValueError, match="needs kernel='decode'"):
-        FrozenLanguageModel("tiny", window=16, lm_dtype="int8", step_kernel="reference")

@@ -4,10 +4,12 @@ import pytest
 import torch
 
 from elsllm_rl import BeliefTransform, make_env
-from elsllm_rl.modules.lm.sequence import context_lengths, recompute_over_slices
+from elsllm_rl.modules.lm.sequence import recompute_over_slices
+from elsllm_rl.modules.lm.window import WindowSchedule
 from tests.transforms.test_belief import _aligned
 
 W, KEEP = 8, 3
+SCHEDULE = WindowSchedule(W, KEEP)
 
 
 def test_context_lengths_follow_the_incremental_kernel():
@@ -17,7 +19,8 @@ def test_context_lengths_follow_the_incremental_kernel():
     lm.allocate(1)
     for k in range(40):
         lm.kernel.step(torch.zeros(1, lm.width))
-        assert int(lm.kernel.length[0]) == int(context_lengths(torch.tensor(k), W, KEEP))
+        assert int(lm.kernel.length[0]) == int(lm.schedule.context_lengths(torch.tensor(k)))
+    assert lm.schedule == SCHEDULE
 
 
 def _collect(steps=60):
@@ -33,19 +36,19 @@ def test_learner_recompute_equals_collection_with_and_without_prefix():
     data, ref, e = _collect()
     steps = data["episode_length"][..., 0]
     assert (steps >= W).any(), "needs re-encodes"
-    first = recompute_over_slices(ref.lm.sequence, e[:, :30], steps[:, :30], W, KEEP)
+    first = recompute_over_slices(ref.lm.sequence, e[:, :30], steps[:, :30], SCHEDULE)
     torch.testing.assert_close(first, data["belief"][:, :30], atol=1e-4, rtol=0)
     # the second batch: its first contexts begin in the first batch
-    second = recompute_over_slices(ref.lm.sequence, e[:, 30:], steps[:, 30:], W, KEEP, prefix_embeddings=e[:, 30 - (W - 1) : 30])
+    second = recompute_over_slices(ref.lm.sequence, e[:, 30:], steps[:, 30:], SCHEDULE, prefix_embeddings=e[:, 30 - (W - 1) : 30])
     torch.testing.assert_close(second, data["belief"][:, 30:], atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="prefix"):
-        recompute_over_slices(ref.lm.sequence, e[:, 30:], steps[:, 30:], W, KEEP)
+        recompute_over_slices(ref.lm.sequence, e[:, 30:], steps[:, 30:], SCHEDULE)
 
 
 def test_gradients_reach_the_inputs_and_not_the_frozen_lm():
     data, ref, e = _collect(20)
     e = e.clone().requires_grad_(True)
-    out = recompute_over_slices(ref.lm.sequence, e, data["episode_length"][..., 0], W, KEEP)
+    out = recompute_over_slices(ref.lm.sequence, e, data["episode_length"][..., 0], SCHEDULE)
     out.sum().backward()
     assert e.grad is not None and e.grad.abs().sum() > 0
     assert all(p.grad is None for p in ref.lm.hf_model.parameters())

@@ -103,7 +103,7 @@ def test_rows_subsets_start_cache_and_layers():
     resets = torch.zeros(4, 10, dtype=torch.bool)
     resets[:, [0, 6]] = True  # the second episodes start from a remembered pass
     torch.testing.assert_close(_incremental(cached, embeds, resets), _incremental(lm, embeds, resets), **TOL)
-    assert cached.kernel.start_cache_hits == 4
+    assert cached.kernel.start_cache.hits == 4
     # stepping envs 1 and 3 only, by env_index, leaves the others' memory alone
     lm.allocate(4)
     for t in range(5):
@@ -171,8 +171,6 @@ def test_bad_checkpoints_are_named(tmp_path):
 def test_frozen_lm_options_that_do_not_apply_are_refused():
     with pytest.raises(ValueError, match="no window re-encode"):
         FrozenLanguageModel(FIXTURES / "post_ln", window=4, keep=2)
-    with pytest.raises(ValueError, match="'decode' kernel only"):
-        FrozenLanguageModel(FIXTURES / "post_ln", window=4, step_kernel="reference")
     with pytest.raises(ValueError, match="mem_len\\) must be >= 1"):
         FrozenLanguageModel(FIXTURES / "post_ln", window=0)
 
@@ -196,22 +194,14 @@ def test_ablations_refuse_a_transfo_xl(tmp_path):
 
 
 def test_move_reaches_the_memory_and_every_kernel_tensor():
-    import dataclasses
-
     meta = torch.device("meta")
     lm = FrozenLanguageModel(FIXTURES / "post_ln", window=4)
     lm.allocate(3)
     lm.to(meta)
-    k = lm.kernel
-    tensors = {"length": k.length, "inv_freq": k.weights.inv_freq}
-    tensors.update({f"keys{i}": t for i, t in enumerate(k.keys)} | {f"values{i}": t for i, t in enumerate(k.values)})
-    tensors.update({f"rel{i}": t for i, t in enumerate(k._position_keys)})
-    for i, blk in enumerate(k.weights.blocks):
-        tensors.update({f"block{i}.{f.name}": getattr(blk, f.name) for f in dataclasses.fields(blk)})
-    for i, linears in enumerate(k._decode_blocks):
-        tensors.update({f"decode{i}.{j}": lin.weight_t for j, lin in enumerate(linears)})
+    tensors = lm.kernel.tensors()
+    assert {"cache.length", "cache.keys0", "weights.inv_freq", "position_keys0", "decode0.0.weight_t"} <= set(tensors)
     assert [name for name, t in tensors.items() if t.device != meta] == []
-    assert k.keys[0].shape[0] == 3
+    assert lm.kernel.cache.keys[0].shape[0] == 3
     assert next(load_hf_model(str(FIXTURES / "post_ln")).parameters()).device == torch.device("cpu")
 
 

@@ -192,7 +192,7 @@ def test_default_window_is_clamped_to_a_short_lm_and_an_explicit_one_is_refused(
     config = BertConfig(vocab_size=64, hidden_size=16, num_hidden_layers=1, num_attention_heads=2,
                         intermediate_size=32, max_position_embeddings=40)
     BertModel(config).save_pretrained(tmp_path / "short")
-    with caplog.at_level("INFO", logger="elsllm_rl.modules.lm.frozen"):
+    with caplog.at_level("INFO", logger="elsllm_rl.modules.lm.families"):
         transform = BeliefTransform(lm=str(tmp_path / "short"))
     assert transform.lm.window == 40
     assert sum("the default 128 exceeds" in r.getMessage() for r in caplog.records) == 1
@@ -216,6 +216,6 @@ def test_episode_start_cache_hits_and_beliefs_still_match_the_recompute():
     belief = BeliefTransform(lm="tiny", beta=BETA, window=WINDOW, keep=KEEP)
     env.append_transform(belief)
     data = env.rollout(60, break_when_any_done=False)  # ten episodes per env, few distinct first views
-    assert belief.lm.kernel.start_cache_hits > 0
+    assert belief.lm.kernel.start_cache.hits > 0
     ref = _reference(data["token"].shape[-1])
     _check_beliefs_match_recompute(data["token"], data["belief"], _starts_from_done(data), ref)

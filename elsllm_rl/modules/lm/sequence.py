@@ -6,35 +6,21 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["context_lengths", "recompute_over_slices"]
+from elsllm_rl.modules.lm.window import WindowSchedule
 
-
-def context_lengths(steps: torch.Tensor, window: int, keep: int) -> torch.Tensor:
-    """Tokens in the LM's context when the token of episode step ``k`` is added.
-
-    The incremental LM (:class:`~elsllm_rl.modules.lm.incremental.IncrementalTransformer`)
-    holds ``k + 1`` tokens while ``k < window``; when its cache is full it re-encodes the
-    last ``keep`` tokens, so afterwards the count cycles through ``keep + 1 .. window``
-    with period ``window - keep``. The context of step ``k`` is therefore steps
-    ``k - c + 1 .. k`` of its episode, a function of ``k`` alone.
-    """
-    steps = steps.long()
-    period = window - keep
-    after = keep + 1 + torch.remainder(steps - window, period)
-    return torch.where(steps < window, steps + 1, after)
+__all__ = ["recompute_over_slices"]
 
 
 def recompute_over_slices(
     lm_pass: Callable[[torch.Tensor], torch.Tensor],
     embeddings: torch.Tensor,
     steps: torch.Tensor,
-    window: int,
-    keep: int,
+    schedule: WindowSchedule,
     prefix_embeddings: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Beliefs of ``(N, T)`` stored steps, equal to what the incremental LM gave them.
 
-    Every step's context (see :func:`context_lengths`) is a run of the steps before it in
+    Every step's context (:meth:`WindowSchedule.context_lengths`) is a run of the steps before it in
     the same episode; steps whose contexts start at the same token share one causal pass
     (a "segment": from an episode start or a window re-encode to the next), so the work
     is about one LM pass over the tokens plus ``keep`` tokens per re-encode.
@@ -46,7 +32,7 @@ def recompute_over_slices(
         embeddings: ``(N, T, d)`` aligned inputs of the stored steps, in time order per env.
         steps: ``(N, T)`` episode step of each (``0`` at an episode start), e.g. the
             ``episode_length`` entry at the root of the stored steps.
-        window: the LM's window ``W``. keep: tokens kept at a re-encode.
+        schedule: the LM's window and re-encode schedule (its kernel's).
         prefix_embeddings: ``(N, P, d)`` the inputs of the ``P`` steps before the slices
             (the previous batch's last steps), for contexts that begin before them.
 
@@ -59,7 +45,7 @@ def recompute_over_slices(
     n, t, d = embeddings.shape
     p = 0 if prefix_embeddings is None else prefix_embeddings.shape[1]
     full = embeddings if p == 0 else torch.cat([prefix_embeddings, embeddings], 1)
-    c = context_lengths(steps, window, keep)  # (N, T)
+    c = schedule.context_lengths(steps)  # (N, T)
     dev = embeddings.device
     steps = steps.to(dev)
     times = torch.arange(t, device=dev)[None, :] + p  # time index of each step in `full`
@@ -67,7 +53,7 @@ def recompute_over_slices(
     if bool((start < 0).any()):
         raise ValueError(
             f"a context reaches {int(-start.min())} steps before the slices; pass at least "
-            f"{window - 1} preceding steps as prefix_embeddings"
+            f"{schedule.window - 1} preceding steps as prefix_embeddings"
         )
     # A new segment begins where the context start moves (episode start or re-encode).
     new_segment = torch.ones(n, t, dtype=torch.bool, device=dev)

@@ -1,17 +1,13 @@
 """TransformerXL run one token per env per call, its segment memory as the incremental state."""
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from elsllm_rl.modules.lm.incremental import (
-    LM_DTYPES,
-    IncrementalTransformer,
-    _DecodeLinear,
-)
+from elsllm_rl.modules.lm.caches import KVCache, StartCache
+from elsllm_rl.modules.lm.decode_linear import DecodeLinear, check_lm_dtype
 from elsllm_rl.modules.lm.transfo_xl import TransfoXLConfig, TransfoXLModel
 
 __all__ = ["IncrementalTransfoXL", "TransfoXLWeights"]
@@ -68,17 +64,18 @@ class TransfoXLWeights:
         return cls(config=model.config, inv_freq=model.pos_emb.inv_freq.detach(), blocks=blocks)
 
 
-class IncrementalTransfoXL(IncrementalTransformer):
+class IncrementalTransfoXL:
     """TransformerXL one token per env per call, with ``mem_len`` tokens of memory per env.
 
     The state of env ``i`` is its segment memory: for every layer, the keys and values of
     its last ``window`` tokens (TransformerXL's memory holds the layers' inputs; their keys
     and values are a per-token function of them, so keeping those is the same and saves
-    recomputing them), in a ring of ``window + 1`` slots with the new token. Positions are
-    relative, so nothing is ever re-encoded: a step costs the same however long the episode,
-    bounded by ``window``. :meth:`reset` clears the memory of the envs in a mask (their
-    next token starts with none, as a fresh episode; Hugging Face's ``mems=None`` would
-    attend to ``mem_len`` zero vectors instead).
+    recomputing them), in a ring of ``window + 1`` slots with the new token (a
+    :class:`~elsllm_rl.modules.lm.caches.KVCache` whose ``length`` counts the env's steps).
+    Positions are relative, so nothing is ever re-encoded: a step costs the same however
+    long the episode, bounded by ``window``. :meth:`reset` clears the memory of the envs in
+    a mask (their next token starts with none, as a fresh episode; Hugging Face's
+    ``mems=None`` would attend to ``mem_len`` zero vectors instead).
 
     The result equals :class:`~elsllm_rl.modules.lm.transfo_xl.TransfoXLModel` fed one
     token at a time with memory, and its ``band=True`` pass over the whole episode
@@ -89,8 +86,8 @@ class IncrementalTransfoXL(IncrementalTransformer):
         window: the memory length ``mem_len`` in tokens (``>= 1``); a token attends to the
             ``window`` before it and itself (``window`` tokens in all with ``same_length``).
         layer: ``-1`` (the last) or ``k`` in ``1..n_layer``: the output of layer ``k``.
-        start_cache: remember this many episode-start passes (see
-            :class:`~elsllm_rl.modules.lm.incremental.IncrementalTransformer`).
+        start_cache: remember this many episode-start passes
+            (:class:`~elsllm_rl.modules.lm.caches.StartCache`).
         lm_dtype: precision of the step's linear layers (``"float32"``, ``"bfloat16"``,
             ``"int8"``, as for the other families).
 
@@ -112,13 +109,7 @@ class IncrementalTransfoXL(IncrementalTransformer):
     def __init__(
         self, weights: TransfoXLWeights, window: int, layer: int = -1, start_cache: int = 0, lm_dtype: str = "float32",
     ):
-        if lm_dtype not in LM_DTYPES:
-            raise ValueError(f"lm_dtype must be one of {LM_DTYPES}, got {lm_dtype!r}")
-        if lm_dtype == "int8" and weights.device.type != "cpu":
-            raise ValueError(f"lm_dtype='int8' runs on the CPU only (fbgemm dynamic quantization); the LM is on "
-                             f"{weights.device}: use lm_dtype=bfloat16 on a GPU")
-        if start_cache < 0:
-            raise ValueError(f"start_cache must be >= 0, got {start_cache}")
+        check_lm_dtype(lm_dtype, weights.device)
         if int(window) < 1:
             raise ValueError(f"window (TransfoXL's mem_len) must be >= 1, got {window}")
         n_layers = len(weights.blocks)
@@ -127,33 +118,40 @@ class IncrementalTransfoXL(IncrementalTransformer):
         if not 1 <= layer <= n_layers:
             raise ValueError(f"layer must be -1 or in 1..{n_layers}, got {layer}")
         c = weights.config
-        self.weights = weights
-        self.device = weights.device
         self.window = int(window)
-        self.keep = None  # no window re-encode
         self.slots = self.window + 1
         self.layer = layer
         self.width = c.d_model
         self.heads = c.n_head
         self.head_dim = c.d_head
-        self.step_kernel = "decode"
         self.lm_dtype = lm_dtype
-        self.start_cache_size = int(start_cache)
-        self._start_cache = OrderedDict()
-        self.start_cache_hits = 0
+        self.start_cache = StartCache(start_cache)
+        self.cache = KVCache(layer, self.heads, self.slots, self.head_dim, weights.device)
         self._max_distance = self.window - 1 if c.same_length else self.window
+        self.weights = weights
         self._set_blocks(weights)
-        self.batch_size = 0
-        self.length = torch.zeros(0, dtype=torch.long, device=self.device)
+
+    @property
+    def device(self) -> torch.device:
+        return self.cache.device
+
+    @property
+    def batch_size(self) -> int:
+        return self.cache.batch_size
+
+    @property
+    def length(self) -> torch.Tensor:
+        return self.cache.length
 
     def refresh(self, weights: TransfoXLWeights) -> None:
         """The same LM's weights on another device (the per-env memory follows)."""
-        self._move_state(weights.device)
+        check_lm_dtype(self.lm_dtype, weights.device)
+        self.cache.to(weights.device)
         self.weights = weights
         self._set_blocks(weights)
 
     def _set_blocks(self, weights: TransfoXLWeights) -> None:
-        self._start_cache.clear()
+        self.start_cache.clear()
         c = weights.config
         self._blocks = weights.blocks[: self.layer]
         self._decode_blocks = []
@@ -166,26 +164,45 @@ class IncrementalTransfoXL(IncrementalTransformer):
         for blk in self._blocks:
             no_bias = torch.zeros(blk.qkv_w.shape[0], device=weights.device)
             self._decode_blocks.append((
-                _DecodeLinear(blk.qkv_w, no_bias, self.lm_dtype),
-                _DecodeLinear(blk.out_w, torch.zeros(blk.out_w.shape[0], device=weights.device), self.lm_dtype),
-                _DecodeLinear(blk.fc_w, blk.fc_b, self.lm_dtype),
-                _DecodeLinear(blk.proj_w, blk.proj_b, self.lm_dtype),
+                DecodeLinear(blk.qkv_w, no_bias, self.lm_dtype),
+                DecodeLinear(blk.out_w, torch.zeros(blk.out_w.shape[0], device=weights.device), self.lm_dtype),
+                DecodeLinear(blk.fc_w, blk.fc_b, self.lm_dtype),
+                DecodeLinear(blk.proj_w, blk.proj_b, self.lm_dtype),
             ))
             # r_net of the sinusoid of every distance 0..window, as (H, hd, distance) for one matmul a step
             rel = F.linear(sinusoids, blk.r_net_w).view(self.slots, self.heads, self.head_dim)
             self._position_keys.append(rel.permute(1, 2, 0).contiguous())
 
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """Every tensor the kernel computes with: weights, their step layouts, caches."""
+        out = {f"cache.{k}": v for k, v in self.cache.tensors().items()}
+        out["weights.inv_freq"] = self.weights.inv_freq
+        for i, blk in enumerate(self.weights.blocks):
+            out.update({f"block{i}.{k}": v for k, v in vars(blk).items()})
+        for i, linears in enumerate(self._decode_blocks):
+            for j, lin in enumerate(linears):
+                out.update({f"decode{i}.{j}.{k}": v for k, v in lin.tensors().items()})
+        out.update({f"position_keys{i}": t for i, t in enumerate(self._position_keys)})
+        return out
+
     def allocate(self, batch_size: int) -> None:
         """(Re)allocates empty memories for ``batch_size`` envs."""
-        shape = (batch_size, self.heads, self.slots, self.head_dim)
-        self.keys = [torch.zeros(shape, device=self.device) for _ in self._blocks]
-        self.values = [torch.zeros(shape, device=self.device) for _ in self._blocks]
-        self.length = torch.zeros(batch_size, dtype=torch.long, device=self.device)
-        self.batch_size = batch_size
+        self.cache.allocate(batch_size)
 
-    def _admit(self, e: torch.Tensor, rows: torch.Tensor | None, env_rows: torch.Tensor) -> torch.Tensor:
-        # the ring never fills: each env's step count, whose slot is ``count % (window + 1)``
-        return self.length if rows is None else self.length[rows]
+    def reset(self, mask: torch.Tensor) -> None:
+        """Clears the memory of the envs where ``mask`` is ``True``."""
+        self.cache.reset(mask)
+
+    @torch.no_grad()
+    def step(self, e: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Appends one embedded token per env (``(N, d)``; ``rows``: their envs, ``None``
+        for all) and returns the belief ``(N, d)``. The ring never fills: an env's slot is
+        its step count modulo ``window + 1``."""
+        e, rows, env_rows = self.cache.step_inputs(e, rows, self.width)
+        length = self.length if rows is None else self.length[rows]
+        h = self.start_cache.step(e, length, env_rows, rows, self.cache, self._pass)
+        self.cache.advance(env_rows)
+        return h
 
     def _pass(self, e: torch.Tensor, length: torch.Tensor, rows: torch.Tensor | None) -> torch.Tensor:
         n, d = e.shape
@@ -207,7 +224,7 @@ class IncrementalTransfoXL(IncrementalTransformer):
         for li, (blk, (qkv, out, fc, proj)) in enumerate(zip(self._blocks, self._decode_blocks, strict=True)):
             xn = F.layer_norm(x, (d,), blk.ln1_w, blk.ln1_b, eps) if c.pre_lnorm else x
             q, k, v = qkv(xn).view(n, 3, heads, hd).unbind(1)
-            keys, values = self.keys[li], self.values[li]
+            keys, values = self.cache.keys[li], self.cache.values[li]
             b = keys.shape[0]
             keys.view(b * heads, slots, hd)[flat_rows, flat_slots] = k.reshape(n * heads, hd)
             values.view(b * heads, slots, hd)[flat_rows, flat_slots] = v.reshape(n * heads, hd)
