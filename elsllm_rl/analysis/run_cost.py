@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STALL_FACTOR", "training_seconds"]
+__all__ = ["STALL_FACTOR", "cpu_time_line", "training_seconds"]
 
 #: an iteration's most seconds, in medians of its run's iterations (a pause counts as this)
 STALL_FACTOR = 5.0
@@ -50,3 +50,17 @@ def training_seconds(metrics: dict[str, np.ndarray], stall_factor: float = STALL
         return 0.0
     cap = stall_factor * float(np.median(per_iteration))
     return float(np.minimum(per_iteration, cap).sum())
+
+
+def cpu_time_line(what: str, seconds: dict[str, float]) -> str:
+    """One sentence: training hours per agent and in all (:func:`training_seconds` each).
+
+    Examples:
+        >>> cpu_time_line("CPU time", {"ppo": 3600.0}).endswith("ppo 1.0 h; total 1.0 CPU-hours.")
+        True
+    """
+    k = f"{STALL_FACTOR:g}x"
+    return (f"{what} (their collection and update time, one torch thread each, two runs at a time on 2 cores; "
+            f"an iteration over {k} its run's median, such as a pause, counts at {k}): "
+            + ", ".join(f"{a} {s / 3600:.1f} h" for a, s in seconds.items())
+            + f"; total {sum(seconds.values()) / 3600:.1f} CPU-hours.")

@@ -1,4 +1,4 @@
-"""How well a critic knows the value of the states its policy visits (the seed's Table 2)."""
+"""How well a critic knows the value of the states its policy visits (the paper's Table 2)."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +6,7 @@ import torch
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["discounted_returns", "pool_value_errors", "value_errors"]
+__all__ = ["discounted_returns", "value_errors"]
 
 
 def discounted_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -24,9 +24,7 @@ def discounted_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
     return out
 
 
-def value_errors(
-    env: EnvBase, value_policy, episodes: int, gamma: float, greedy: bool = False, seed: int = 0
-) -> dict:
+def value_errors(env: EnvBase, value_policy, episodes: int, gamma: float, greedy: bool = False) -> dict:
     """The squared error between the critic's ``V(s_t)`` and the discounted return that
     followed, over every state of ``episodes`` complete episodes.
 
@@ -41,12 +39,11 @@ def value_errors(
         episodes: complete episodes in all (a multiple of the batch size).
         gamma: the discount (the run's ``gamma``).
         greedy: take the most likely action instead of sampling.
-        seed: the bootstrap's seed.
 
     Returns:
-        ``mse`` (over all states), ``low``/``high`` (95% bootstrap over episodes),
-        ``states``, ``episodes`` and the per-episode ``episode_mse`` and
-        ``episode_length`` lists.
+        ``mse`` (over all states), ``states``, ``episodes`` and the per-episode
+        ``episode_mse`` and ``episode_length`` lists (the interval over episodes is
+        :func:`~elsllm_rl.analysis.statistics.pool_value_errors`').
     """
     n = max(1, env.batch_size.numel())
     if episodes < 1 or episodes % n:
@@ -78,48 +75,5 @@ def value_errors(
                     values[i], rewards[i] = [], []
             td = td_root
     sq, ln = np.array(sq_sums), np.array(lengths, dtype=float)
-    run = {"episode_mse": (sq / ln).tolist(), "episode_length": [int(x) for x in ln]}
-    pooled = pool_value_errors([run], seed=seed)  # one run: the bootstrap over its episodes
-    return {**{k: pooled[k] for k in ("mse", "low", "high", "states", "episodes")}, **run}
-
-
-def pool_value_errors(runs: list[dict], seed: int = 0, samples: int = 2000) -> dict:
-    """One MSE over the states of several runs' :func:`value_errors` (seeds of one agent),
-    with a 95% bootstrap interval stratified by run: each resample draws every run's
-    episodes from that run's own, so each seed keeps its weight.
-
-    Args:
-        runs: :func:`value_errors` results, each with ``episode_mse`` and ``episode_length``.
-        seed: the bootstrap's seed.
-        samples: bootstrap resamples.
-
-    Returns:
-        ``mse`` (over every state of every run), ``low``/``high``, ``states``, ``episodes``
-        and ``runs``.
-
-    Examples:
-        >>> a = {"episode_mse": [0.0, 0.0], "episode_length": [10, 10]}
-        >>> b = {"episode_mse": [1.0, 1.0], "episode_length": [5, 5]}
-        >>> round(pool_value_errors([a, b])["mse"], 4)
-        0.3333
-    """
-    if not runs:
-        raise ValueError("pool_value_errors needs at least one run's value errors")
-    for i, run in enumerate(runs):
-        if len(run.get("episode_mse", [])) != len(run.get("episode_length", [])) or not run.get("episode_mse"):
-            raise ValueError(f"run {i} has no per-episode value errors (episode_mse and episode_length of one length)")
-    rng = np.random.default_rng(seed)
-    sq_total = np.zeros(samples)
-    len_total = np.zeros(samples)
-    sq_all = len_all = 0.0
-    for run in runs:
-        ln = np.asarray(run["episode_length"], dtype=float)
-        sq = np.asarray(run["episode_mse"], dtype=float) * ln
-        idx = rng.integers(0, len(sq), size=(samples, len(sq)))
-        sq_total += sq[idx].sum(1)
-        len_total += ln[idx].sum(1)
-        sq_all += float(sq.sum())
-        len_all += float(ln.sum())
-    low, high = np.quantile(sq_total / len_total, [0.025, 0.975])
-    return {"mse": sq_all / len_all, "low": float(low), "high": float(high), "states": int(len_all),
-            "episodes": sum(len(r["episode_mse"]) for r in runs), "runs": len(runs)}
+    return {"mse": float(sq.sum() / ln.sum()), "states": int(ln.sum()), "episodes": len(lengths),
+            "episode_mse": (sq / ln).tolist(), "episode_length": [int(x) for x in ln]}

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import pytest
 
-from elsllm_rl.evaluation.value_error import pool_value_errors
+from elsllm_rl.analysis.statistics import pool_value_errors
 
 
 def test_pooling_weighs_every_state_once_and_keeps_each_seed_in_every_resample():

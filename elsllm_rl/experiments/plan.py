@@ -1,0 +1,157 @@
+"""The plan of the paper's experiments at a budget: every run, and the dry run's clock."""
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import re
+import statistics
+
+from elsllm_rl.experiments.jobs import finished_in
+from elsllm_rl.experiments.specs import DERIVED, EPOCH, EXPERIMENTS, MINIGRID, seeds_for
+from elsllm_rl.run import RunDir, read_yaml
+from elsllm_rl.run.config import normalise_legacy
+
+__all__ = ["PROCGEN_FALLBACK_FPS", "RESULTS", "RGB_OVER_SYMBOLIC_FPS", "family", "grid_settings", "measured_fps",
+           "obs_mode_of", "plan", "plan_table", "tuned_agents"]
+
+#: where the committed results are (relative to the repository root, where the recipes run)
+RESULTS = pathlib.Path("docs") / "results"
+
+
+#: Procgen frames/s where no Procgen run is committed yet: a PPO iteration (16 envs x 128
+#: steps, IMPALA CNN, 3 epochs) took about a minute on this machine's 2 cores (issue 15)
+PROCGEN_FALLBACK_FPS = EPOCH / 60
+
+
+#: frames/s on MiniGrid's RGB view (56x56, a CNN encoder) over the symbolic view (7x7x3),
+#: per agent: docs/benchmarks.md, "Training throughput", single process (bench/train_throughput.py).
+#: The dry run's clock for RGB runs until one of that agent is committed
+RGB_OVER_SYMBOLIC_FPS = {"ppo": 234 / 854, "elsllm": 145 / 327, "helm": 161 / 360, "lstm_ppo": 185 / 394,
+                         "elsllm_train_input": 35 / 56, "elsllm_train_llm": 33 / 42, "dtqn": 1 / 6}
+
+
+def family(env: str, obs_mode: str | None = None) -> str:
+    """The family whose frames/s a run shares: ``procgen``, ``randommaze`` (its 9x9 RGB view
+    goes through a three-layer CNN: a PPO update there took about 9x one on MiniGrid's
+    symbolic view, and PPO ran about 3x slower), ``rgb`` (MiniGrid's RGB view,
+    its default ``obs_mode``) or ``grid`` (MiniGrid's symbolic view)."""
+    if env.startswith("procgen:"):
+        return "procgen"
+    if env == "RandomMaze":
+        return "randommaze"
+    return "rgb" if env in MINIGRID and (obs_mode or "rgb") == "rgb" else "grid"
+
+
+def obs_mode_of(overrides: list[str]) -> str | None:
+    """The ``obs_mode`` an experiment's overrides set (``env_options={obs_mode: rgb}``), if any."""
+    found = [m.group(1) for o in overrides if (m := re.search(r"obs_mode:\s*(\w+)", o))]
+    return found[-1] if found else None
+
+
+def measured_fps(results: str | pathlib.Path = RESULTS) -> dict[tuple[str, str], float]:
+    """Median training frames/s of each (agent, env family) over the runs committed under
+    ``results`` (this machine, one torch thread beside a second run): the dry run's clock.
+    Where an agent has runs at the settings the grids give it (``tuned`` for a swept agent),
+    only those count: PPO's rollout and epochs set its cost, the ablations' most of all."""
+    tuned = tuned_agents()
+    fps: dict[tuple[str, str], dict[bool, list[float]]] = {}
+    for path in pathlib.Path(results).rglob("metrics.csv"):
+        config = path.parent / "config.json"
+        if not config.is_file():
+            continue
+        cfg = normalise_legacy(json.loads(config.read_text()))
+        with open(path) as f:
+            rows = [r for r in csv.DictReader(f) if r.get("fps")]
+        if len(rows) > 3:
+            agent = cfg.get("agent")
+            key = (agent, family(str(cfg.get("env")), (cfg.get("env_options") or {}).get("obs_mode")))
+            as_grid = cfg.get("settings", "per_task") == grid_settings(agent, tuned)
+            fps.setdefault(key, {}).setdefault(as_grid, []).append(
+                statistics.median(float(r["fps"]) for r in rows[2:]))
+    return {k: statistics.median(v.get(True) or v[False]) for k, v in fps.items()}
+
+
+def plan(budget: str, only: list[str]) -> list[tuple[str, str, str, int, int]]:
+    """``(experiment, env, agent, seed, frames)`` of every run the experiments need."""
+    runs = []
+    for name in sorted({DERIVED.get(n, n) for n in only}):
+        exp = EXPERIMENTS[name]
+        for env in exp.envs[budget]:
+            for agent in exp.agents:
+                for seed in seeds_for(budget):
+                    runs.append((name, env, agent, seed, exp.frames_for(env, budget, agent)))
+    return runs
+
+
+def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | None = None,
+               out: pathlib.Path | None = None, results: str | pathlib.Path = RESULTS) -> tuple[list[str], float]:
+    """The dry run: runs, frames and estimated CPU-hours per (experiment, env, agent), with
+    how many of its seeds are finished in ``root`` or committed under ``out``, clocked by
+    the runs committed under ``results``.
+
+    Returns:
+        The table's lines, and the estimated hours of the runs still to do.
+    """
+    fps = measured_fps(results)
+    lines: list[str] = []
+    default = min(fps.values()) if fps else 100.0
+
+    def rate(agent: str, env: str, exp: str) -> float:
+        fam = family(env, obs_mode_of(EXPERIMENTS[exp].overrides))
+        if (agent, fam) in fps:
+            return fps[(agent, fam)]
+        if fam == "procgen":
+            return PROCGEN_FALLBACK_FPS
+        symbolic = fps.get((agent, "grid"), default)
+        if fam == "randommaze":  # the other agents' RandomMaze/symbolic ratio, until one of its runs is committed
+            ratios = [v / fps[(a, "grid")] for (a, f), v in fps.items() if f == fam and (a, "grid") in fps]
+            return symbolic * statistics.median(ratios) if ratios else symbolic
+        if fam == "rgb":  # the slowest agent's ratio for an agent the benchmark has not measured
+            return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
+        return symbolic
+
+    def finished(exp: str, agent: str, env: str, seed: int, frames: int) -> bool:
+        return finished_in(frames, *(RunDir.named(base / exp, agent, env, seed) for base in (root, out)
+                                     if base is not None))
+
+    total_s = left_s = 0.0
+    lines.append(f"reproduce --budget {budget}: {', '.join(only)}")
+    lines.append(f"{'experiment':<8} {'env':<30} {'agent':<20} {'seeds':>5} {'done':>4} {'frames/run':>12} {'CPU-h':>7}")
+    grouped: dict[tuple, list] = {}
+    for exp, env, agent, seed, frames in plan(budget, only):
+        grouped.setdefault((exp, env, agent, frames), []).append(seed)
+    runs_left = 0
+    for (exp, env, agent, frames), seeds in grouped.items():
+        done = sum(finished(exp, agent, env, seed, frames) for seed in seeds)
+        hours = len(seeds) * frames / rate(agent, env, exp) / 3600
+        total_s += hours * 3600
+        left_s += (len(seeds) - done) * frames / rate(agent, env, exp)
+        runs_left += len(seeds) - done
+        lines.append(f"{exp:<8} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
+    hours = total_s / 3600
+    rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
+    lines.append(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
+          f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median "
+          f"RandomMaze/symbolic ratio where none of its runs is committed; MiniGrid's "
+          f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
+          f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
+          f"--jobs {jobs}")
+    if runs_left:
+        lines.append(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
+              f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")
+    else:
+        lines.append("left: nothing; every run of the plan is finished (in runs/ or committed); "
+                     "--report-only rewrites the reports")
+    return lines, left_s / 3600
+
+
+def tuned_agents() -> set[str]:
+    """Agents the tuning sweep has chosen settings for (``tuned.yaml``)."""
+    return set(read_yaml("tuned.yaml"))
+
+
+def grid_settings(agent: str, tuned: set[str]) -> str:
+    """The ``settings=`` the grids give ``agent``: the sweep's where it has chosen them
+    (``tuned``), HELM's per-task settings otherwise (``per_task``)."""
+    return "tuned" if agent in tuned else "per_task"

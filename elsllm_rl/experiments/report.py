@@ -1,0 +1,316 @@
+"""REPORT.md: a verdict for every claim of the paper, with the tables it rests on."""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import pathlib
+import statistics
+
+from elsllm_rl.analysis import bootstrap_ci, return_auc
+from elsllm_rl.experiments.claims import (
+    DECIDED,
+    MIN_SEEDS,
+    PRACTICAL_MARGIN,
+    against_paper,
+    all_ahead,
+    best_or_on_par,
+    compare,
+    helm_inferior,
+    long_tasks_unconverged,
+    lowest_first,
+    mixed_against,
+)
+from elsllm_rl.experiments.specs import (
+    EXPERIMENTS,
+    LONG_TASKS,
+    PAPER_CLAIMS,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    TABLE2_AGENTS,
+    seeds_for,
+)
+from elsllm_rl.run import read_metrics
+
+__all__ = ["read_aucs", "read_finals", "write_report"]
+
+logger = logging.getLogger(__name__)
+
+
+def read_finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
+    """Final returns per (env, agent); NaN where no episode ended in a run's final window."""
+    out: dict[tuple[str, str], list[float]] = {}
+    for path in sorted(results.glob("*/summary.json")):
+        s = json.loads(path.read_text())
+        value = s.get("final_return")
+        out.setdefault((s["env"], s["agent"]), []).append(math.nan if value is None else float(value))
+    return out
+
+
+def read_aucs(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
+    """Each run's area under its return curve (``return_auc``: the frame-weighted mean
+    return over the run) per (env, agent), from the ``metrics.csv`` beside each summary."""
+    out: dict[tuple[str, str], list[float]] = {}
+    for path in sorted(results.glob("*/summary.json")):
+        s = json.loads(path.read_text())
+        if (path.parent / "metrics.csv").is_file():
+            auc = return_auc(read_metrics(path.parent), int(s["frames"]))
+            out.setdefault((s["env"], s["agent"]), []).append(auc)
+    return out
+
+
+def _verdict_lines(title: str, claim: str, verdict: str, evidence: list[str]) -> list[str]:
+    return [f"### {title}", "", f"**Seed's claim.** {claim}", "", f"**Verdict: {verdict}.**", "", *evidence, ""]
+
+
+def _cell(verdict: str, diff: float, low: float, high: float) -> str:
+    """A table cell of :func:`compare`'s result: ``level (+0.002 [-0.002, +0.006])``."""
+    if math.isnan(diff):
+        return verdict
+    return f"{verdict} ({diff:+.3f}" + (f" [{low:+.3f}, {high:+.3f}])" if not math.isnan(low) else ")")
+
+
+def _pairwise(finals, envs, agent, others) -> tuple[list[str], dict[str, dict[str, str]]]:
+    rows = ["| task | " + " | ".join(f"{agent} vs {o}" for o in others) + " |",
+            "| --- | " + " | ".join("---" for _ in others) + " |"]
+    verdicts: dict[str, dict[str, str]] = {}
+    for env in envs:
+        cells = []
+        for o in others:
+            if (env, agent) not in finals or (env, o) not in finals:
+                cells.append("not run")
+                verdicts.setdefault(env, {})[o] = "not run"
+                continue
+            v, d, lo, hi = compare(finals[(env, agent)], finals[(env, o)])
+            verdicts.setdefault(env, {})[o] = v
+            cells.append(_cell(v, d, lo, hi))
+        rows.append(f"| {env} | " + " | ".join(cells) + " |")
+    return rows, verdicts
+
+
+def _view_rows(rgb, symbolic, envs: list[str], agents: list[str]) -> list[str]:
+    """One row per (task, agent) run on both views: the mean final return on each (seeds
+    in brackets) and the RGB view against the symbolic one: *higher*, *lower* or *level* by
+    :func:`compare`'s rule."""
+    rows = ["| task | agent | symbolic (seeds) | RGB (seeds) | RGB against symbolic [95% CI] |",
+            "| --- | --- | --- | --- | --- |"]
+
+    def mean(values: list[float]) -> str:
+        kept = [x for x in values if not math.isnan(x)]
+        return f"{statistics.mean(kept):.3f} ({len(values)})" if kept else f"no episode ended ({len(values)})"
+
+    for env in envs:
+        for agent in agents:
+            if (env, agent) not in rgb or (env, agent) not in symbolic:
+                continue
+            v, d, lo, hi = compare(rgb[(env, agent)], symbolic[(env, agent)])
+            read = _cell({"ahead": "higher", "behind": "lower"}.get(v, v), d, lo, hi)
+            rows.append(f"| {env} | {agent} | {mean(symbolic[(env, agent)])} | {mean(rgb[(env, agent)])} | {read} |")
+    return rows
+
+
+def _random_floor(results: pathlib.Path) -> dict[str, list[float]]:
+    """The random policy's episode returns per task (``random_policy_returns``' JSON there)."""
+    path = results / "random_policy.json"
+    return {e: r["returns"] for e, r in json.loads(path.read_text()).items()} if path.is_file() else {}
+
+
+def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, list[float]] | None = None) -> list[str]:
+    """One row per task: each agent's mean final return with its 95% bootstrap interval
+    over seeds (``not run`` where it has no run there); with ``floor`` (episode returns of
+    the random policy per task) a first column of its mean and interval over episodes, and
+    each agent *above*, *below* or *level with* it by :func:`compare`'s rule."""
+    head = (["random policy"] if floor is not None else []) + agents
+    rows = ["| task | " + " | ".join(head) + " |", "| --- | " + " | ".join("---" for _ in head) + " |"]
+    for env in envs:
+        cells = []
+        base = (floor or {}).get(env)
+        if floor is not None:
+            cells.append("not played" if not base else
+                         "{:.2f} [{:.2f}, {:.2f}] ({} episodes)".format(*bootstrap_ci(base), len(base)))
+        for agent in agents:
+            values = [x for x in finals.get((env, agent), []) if not math.isnan(x)]
+            if (env, agent) not in finals:
+                cells.append("not run")
+            elif not values:
+                cells.append("no episode ended")
+            else:
+                mean, low, high = bootstrap_ci(values)
+                cell = f"{mean:.2f} [{low:.2f}, {high:.2f}] ({len(values)})"
+                if base:
+                    v = compare(values, base)[0]
+                    side = {"ahead": "above", "behind": "below", "level": "level with"}.get(v)
+                    cell += f", {side} random" if side else ""
+                cells.append(cell)
+        rows.append(f"| {env} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
+                 decisive: list[str] | None = None, note: str | None = None) -> list[str]:
+    """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
+    verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table."""
+    rows, v = _pairwise(finals, envs, "elsllm", others)
+    got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
+    return _verdict_lines(title, claim, all_ahead(got), rows + (["", note] if note else []))
+
+
+def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
+    """Table 1's claim, DTQN's numbers here beside the paper's, and the verdict."""
+    rows = ["| task | DTQN here: mean [95% CI] | seeds | the seed's mean ± std | here against the seed |",
+            "| --- | --- | --- | --- | --- |"]
+    means = {}
+    for env in envs:
+        seed_mean, seed_std = PAPER_TABLE1[env]
+        values = [x for x in finals.get((env, "dtqn"), []) if not math.isnan(x)]
+        if (env, "dtqn") not in finals:
+            rows.append(f"| {env} | not run | 0 | {seed_mean:.2f} ± {seed_std:.2f} | - |")
+            continue
+        mean, low, high = bootstrap_ci(values)                      # NaNs when no value
+        enough = len(values) >= MIN_SEEDS
+        if enough:
+            means[env] = mean
+        against = against_paper(mean, low, high, seed_mean) if enough or not values else "too few seeds"
+        rows.append(f"| {env} | {mean:.3f} [{low:.3f}, {high:.3f}] | {len(finals[(env, 'dtqn')])} | "
+                    f"{seed_mean:.2f} ± {seed_std:.2f} | {against} |")
+    verdict = long_tasks_unconverged(means, [e for e in envs if e in LONG_TASKS])
+    return ("Table 1: DTQN on the seven MiniGrid tasks",
+            ("DTQN (its paper's hyperparameters) does not fully converge on FourRooms, RedBlueDoors-6x6 and Unlock "
+             "within the budget (here: a final return below 0.9). The seed's Table 1: DK5 0.94 ± 0, DK6 0.31 ± 0.29, "
+             "DOR 0.94 ± 0, FR 0.09 ± 0.02, KC 0 ± 0, RBD 0 ± 0, Unlock 0.64 ± 0.3."),
+            verdict, rows)
+
+
+def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.Path | None = None) -> pathlib.Path:
+    """REPORT.md (at ``path``, default ``out/REPORT.md``): a verdict per claim of the seed,
+    from the runs reported under ``out``.
+
+    Every claim of the seed gets its verdict whichever experiments ``only`` names (a claim
+    whose runs are not there yet reads *inconclusive at this budget (not run)*); the opt-in
+    RGB section is written when named or when its results are under ``out``."""
+    path = path or out / "REPORT.md"
+    # every claim of the seed, whichever experiments ran this time: the ones not run yet say so
+    claims = [*PAPER_CLAIMS, *only] + (["fig6rgb"] if (out / "fig6rgb").is_dir() else [])
+    prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
+    lines = [f"# Reproducing the seed: verdicts at the `{budget}` budget", "",
+             (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
+              "*holds*, *does not hold* or *inconclusive at this budget*; pairwise comparisons are of the final "
+              "return (mean over the episodes of each run's last 20,480 frames), with the 95% bootstrap interval "
+              "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0 and the difference is "
+              f"at least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid episode), *level* when not."), ""]
+    lines += ["| experiment | frames per run here | the seed's | seeds | results |", "| --- | --- | --- | --- | --- |"]
+
+    def fmt(d: dict[str, int]) -> str:
+        return ", ".join(sorted({f"{v:,}" for v in d.values()}))
+
+    for name, exp in EXPERIMENTS.items():
+        paper = {e: exp.frames_for(e, "paper") for e in exp.envs["paper"]}
+        here = {e: exp.frames_for(e, budget) for e in exp.envs[budget]}
+        scaled = "; ".join(f"{a}: x{k:g}" for a, k in exp.scale.get(budget, {}).items())
+        lines.append(f"| {exp.title} | {fmt(here)}{f' ({scaled})' if scaled else ''} | {fmt(paper)} | "
+                     f"{len(seeds_for(budget))} | [{prefix}{name}/]({prefix}{name}/README.md) |")
+    lines.append("")
+
+    def section(name, read=read_finals):
+        return read(out / name) if (out / name).is_dir() else {}
+
+    if "fig6" in claims or "table1" in claims:
+        finals = section("fig6")
+        envs = EXPERIMENTS["fig6"].envs[budget]
+        base = ["ppo", "lstm_ppo", "dtqn", "helm"]
+        rows, v = _pairwise(finals, envs, "elsllm", base)
+        verdict, behind = best_or_on_par(v, envs, base)
+        lines += _verdict_lines(
+            "Figure 6: ELSLLM best or on par with the strongest baseline on every MiniGrid task",
+            "ELSLLM consistently achieves either the best results or on par with the strongest baseline.",
+            verdict, [*rows, "", f"Behind some baseline on: {', '.join(behind) or 'none'}."])
+        with_helm = [e for e in envs if v[e]["helm"] != "not run"]
+        helm_v = [v[e]["helm"] for e in with_helm if v[e]["helm"] in DECIDED]
+        lines += _verdict_lines(
+            "Figure 6: HELM significantly inferior to ELSLLM", "HELM ... remains significantly inferior to ELSLLM.",
+            helm_inferior(helm_v, len(envs)),
+            ["ELSLLM vs HELM per task: " + ", ".join(e + " " + v[e]["helm"] for e in with_helm) + "."
+             if with_helm else "ELSLLM vs HELM per task: not run."])
+        rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"])
+        got = [vl[e]["ppo"] for e in envs if vl[e]["ppo"] in DECIDED]
+        lines += _verdict_lines(
+            "Figure 6: LSTM-PPO mixed against memory-free PPO",
+            "LSTM-PPO exhibits mixed performance compared to memory-free PPO: outperforming on certain tasks while "
+            "underperforming on others.",
+            mixed_against(got, len(envs)), rows_l)
+        lines += _verdict_lines(*_table1(finals, envs))
+    if "fig5" in claims:
+        lines += _ahead_claim(
+            section("fig5"), ["RandomMaze"], ["ppo", "lstm_ppo"],
+            "Figure 5: ELSLLM ahead of PPO and LSTM-PPO on RandomMaze",
+            "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.")
+    if "fig7" in claims:
+        envs = EXPERIMENTS["fig7"].envs[budget]
+        lines += _ahead_claim(
+            section("fig7"), envs, ["ppo", "lstm_ppo", "helm"],
+            "Figure 7: ELSLLM ahead on Dodgeball and Miner; every method fails on Caveflyer",
+            "On the Dodgeball and Miner tasks, ELSLLM exhibits clear advantages ... All four methods fail ... in "
+            "the Caveflyer task.",
+            decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
+            note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.")
+        # the Caveflyer half of the claim has no threshold in the seed: the returns are shown, not judged
+        lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets), beside the uniform-random "
+                   "policy's (over its episodes, on levels apart from the training seeds'): an agent *above random* "
+                   "has learned something by this budget. The verdict is on Dodgeball and Miner. The Caveflyer half "
+                   "of the claim (every method fails) is not judged: the seed sets no return below which a method "
+                   "fails, and far short of the seed's budget a return level with random does not tell failing "
+                   "from not having learned yet."), "",
+                  *_means_rows(section("fig7"), envs, ["ppo", "lstm_ppo", "helm", "elsllm"],
+                               section("fig7", _random_floor)), ""]
+    if "fig8" in claims:
+        lines += _ahead_claim(
+            section("fig8"), ["Unlock"], ["elsllm_train_input", "elsllm_train_llm"],
+            "Figure 8: ELSLLM ahead of TrainInput and TrainLLM on Unlock",
+            "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
+            "both ablations).",
+            note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
+                 "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
+        # the seed's Figure 8 is curves: how early each variant learns, beside the verdict's final return
+        rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ["elsllm_train_input", "elsllm_train_llm"])
+        lines += [("The area under the return curve (the frame-weighted mean return over each run, which rewards "
+                   "learning early; not part of the verdict above), by the same rule:"), "", *rows, ""]
+    if "fig6rgb" in claims:
+        rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
+        baselines = [a for a in rgb_agents if a != "elsllm"]
+        finals, symbolic = section("fig6rgb"), section("fig6")
+        rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines)
+        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines)
+        lines += ["### The RGB partial view (not a claim of the seed: its own observation, issue 14)", "",
+                  "ELSLLM against PPO and HELM on the 56x56 RGB view, where the CNN's encoding is weaker:", "",
+                  *rows, "", "The same comparisons on the symbolic view (Figure 6's runs):", "", *rows_symbolic, "",
+                  ("Each agent's final return on the two views (mean over seeds), and the RGB view against the "
+                   "symbolic one (higher or lower when the interval of the difference excludes 0 and it is at "
+                   f"least {PRACTICAL_MARGIN}):"), "", *_view_rows(finals, symbolic, rgb_envs, rgb_agents), ""]
+    if "table2" in claims:
+        table_path = out / "table2" / "value_error.json"
+        table = json.loads(table_path.read_text()) if table_path.is_file() else {}
+        rows = ["| agent | value MSE here [95% CI] | seeds (MSE each) | states | the seed's MSE | here against the seed |",
+                "| --- | --- | --- | --- | --- | --- |"]
+        for a in TABLE2_AGENTS:
+            r = table.get(a)
+            each = ", ".join(f"s{s} {m:.4f}" for s, m in (r or {}).get("per_seed", {}).items())
+            rows.append(f"| {a} | " + (f"{r['mse']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {each} | {r['states']}"
+                                       if r else "not run | - | -") + f" | {PAPER_TABLE2[a]} | "
+                        + (against_paper(r["mse"], r["low"], r["high"], PAPER_TABLE2[a], lower_is_better=True)
+                           if r else "-") + " |")
+        order_here = sorted(table, key=lambda a: table[a]["mse"])
+        order_seed = sorted(PAPER_TABLE2, key=PAPER_TABLE2.get)
+        lines += _verdict_lines(
+            "Table 2: ELSLLM's value estimates the most accurate on Unlock",
+            "ELSLLM's estimated V-values are the most accurate (MSE: ELSLLM 0.0004 < HELM 0.0098 < PPO 0.0207 < "
+            "LSTM-PPO 0.1686).",
+            lowest_first({a: r["mse"] for a, r in table.items()}, TABLE2_AGENTS, "elsllm"),
+            [*rows, "", (f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; the seed's: "
+                         f"{', '.join(order_seed)}.")])
+    # whole or not at all: two reproduce commands (fig7 and fig8 in two shells) may write it at once
+    partial = path.with_name(f".{path.name}.{os.getpid()}")
+    partial.write_text("\n".join(lines) + "\n")
+    os.replace(partial, path)
+    logger.info("wrote %s", path)
+    return path

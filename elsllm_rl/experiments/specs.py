@@ -1,0 +1,126 @@
+"""The paper's experiments as data: which agents on which tasks, with how many frames and
+seeds at each budget, and the paper's own numbers they are set against."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+__all__ = [
+    "BUDGETS", "DERIVED", "EPOCH", "EXPERIMENTS", "LONG_TASKS", "MINIGRID", "PAPER_CLAIMS", "PAPER_TABLE1",
+    "PAPER_TABLE2", "PROCGEN", "RANDOM_EPISODES", "RANDOM_SEED", "SMOKE", "TABLE2_AGENTS", "Experiment", "by_task",
+    "seeds_for",
+]
+
+MINIGRID = ["DoorKey-5x5", "DoorKey-6x6", "Dynamic-Obstacles-Random-6x6", "FourRooms", "KeyCorridorS3R1",
+            "RedBlueDoors-6x6", "Unlock"]
+LONG_TASKS = {"FourRooms", "RedBlueDoors-6x6", "Unlock"}  # 2,000 PPO epochs in Figure 6, the others 1,000
+PROCGEN = ["procgen:maze", "procgen:miner", "procgen:caveflyer", "procgen:dodgeball"]
+EPOCH = 16 * 128  # frames of one PPO iteration ("epoch") at the paper's 16 envs x 128 steps
+BUDGETS = ("smoke", "cpu", "paper")
+#: the tiny, fast configuration of the smoke budget
+SMOKE = ["lm=tiny", "window=16", "num_envs=2", "rollout_len=16", "minibatches=2", "epochs=1", "features=16",
+         "dtqn_prefill=32", "dtqn_context=8", "dtqn_buffer=2048", "dtqn_batch=4", "dtqn_target_update_frames=64",
+         "dtqn_updates_per_step=0.0625"]
+
+#: frames per run: one number for every task, or a number per task
+Frames = int | Mapping[str, int]
+
+
+def by_task(envs: list[str], long: int, other: int) -> dict[str, int]:
+    """``long`` frames on the long tasks (:data:`LONG_TASKS`), ``other`` on the rest.
+
+    Examples:
+        >>> by_task(["Unlock", "DoorKey-5x5"], long=600, other=300)
+        {'Unlock': 600, 'DoorKey-5x5': 300}
+    """
+    return {env: long if env in LONG_TASKS else other for env in envs}
+
+
+@dataclass
+class Experiment:
+    """A block of runs: ``envs x agents x seeds`` at the budget's frames.
+
+    Attributes:
+        name: the experiment's name (``--only``).
+        title: the figure's title.
+        envs: budget -> tasks.
+        agents: the agents compared.
+        frames: budget -> frames per run (one number, or one per task).
+        overrides: train overrides of every run (``env_options={obs_mode: symbolic}``).
+        scale: budget -> agent -> frame scale (DTQN's half budget on the CPU).
+        threshold: the return of the results table's "frames to return" column.
+    """
+
+    name: str
+    title: str
+    envs: dict[str, list[str]]
+    agents: list[str]
+    frames: dict[str, Frames]
+    overrides: list[str] = field(default_factory=list)
+    scale: dict[str, dict[str, float]] = field(default_factory=dict)
+    threshold: float = 0.8
+
+    def frames_for(self, env: str, budget: str, agent: str | None = None) -> int:
+        value = self.frames[budget]
+        frames = int(value if isinstance(value, int) else value[env])
+        return int(frames * self.scale.get(budget, {}).get(agent, 1.0))
+
+
+_RGB_TASKS = ["DoorKey-5x5", "Unlock", "RedBlueDoors-6x6"]
+EXPERIMENTS = {
+    "fig5": Experiment(
+        "fig5", "Figure 5: RandomMaze", {"smoke": ["RandomMaze"], "cpu": ["RandomMaze"], "paper": ["RandomMaze"]},
+        ["ppo", "lstm_ppo", "elsllm"], {"smoke": 256, "cpu": 300_000, "paper": 2_000_000},
+    ),
+    "fig6": Experiment(
+        "fig6", "Figure 6 and Table 1: seven MiniGrid tasks, symbolic view",
+        {"smoke": ["Unlock"], "cpu": MINIGRID, "paper": MINIGRID},
+        ["ppo", "lstm_ppo", "dtqn", "helm", "elsllm"],
+        {"smoke": 640, "cpu": by_task(MINIGRID, 600_000, 300_000),
+         "paper": by_task(MINIGRID, 2000 * EPOCH, 1000 * EPOCH)},
+        ["env_options={obs_mode: symbolic}"],
+        # (smoke: 640 frames, so that an Unlock episode (288 steps at most) ends in each of the 2 envs)
+        # DTQN's update (32 slices x 50 steps through its transformer) makes it ~8x slower a
+        # frame than ELSLLM here: half the frames at the cpu budget, said in every table
+        scale={"cpu": {"dtqn": 0.5}},
+    ),
+    # not in the paper's list: its own observation (the RGB partial view, 56x56) on three of
+    # Figure 6's tasks, where the perceptual encoder is weaker (issue 14); opt in with --only
+    "fig6rgb": Experiment(
+        "fig6rgb", "Figure 6 on the RGB partial view (three tasks)",
+        {"smoke": ["Unlock"], "cpu": _RGB_TASKS, "paper": _RGB_TASKS},
+        ["ppo", "helm", "elsllm"],
+        {"smoke": 640, "cpu": by_task(_RGB_TASKS, 600_000, 300_000),
+         "paper": by_task(_RGB_TASKS, 2000 * EPOCH, 1000 * EPOCH)},
+        ["env_options={obs_mode: rgb}"],
+    ),
+    "fig7": Experiment(
+        "fig7", "Figure 7: Procgen (memory mode)", {"smoke": ["procgen:maze"], "cpu": PROCGEN, "paper": PROCGEN},
+        ["ppo", "lstm_ppo", "helm", "elsllm"], {"smoke": 256, "cpu": 50_000, "paper": 25_000_000},
+        # MiniGrid's 0.8 would be a twelfth of a level here: each of the four games pays 10 for
+        # completing one, so 5 is completing it about half the time
+        threshold=5.0,
+    ),
+    "fig8": Experiment(
+        "fig8", "Figure 8: the ablations on Unlock", {"smoke": ["Unlock"], "cpu": ["Unlock"], "paper": ["Unlock"]},
+        ["elsllm", "elsllm_train_input", "elsllm_train_llm"], {"smoke": 640, "cpu": 400_000, "paper": 2000 * EPOCH},
+        ["env_options={obs_mode: symbolic}"],
+    ),
+}
+DERIVED = {"table1": "fig6", "table2": "fig6"}  # tables read the runs of a figure
+PAPER_CLAIMS = ("fig5", "fig6", "table1", "fig7", "fig8", "table2")  # REPORT.md has a verdict for each, run or not
+#: the paper's Table 1: DTQN's final return, mean and std over its seeds
+PAPER_TABLE1 = {"DoorKey-5x5": (0.94, 0.0), "DoorKey-6x6": (0.31, 0.29), "Dynamic-Obstacles-Random-6x6": (0.94, 0.0),
+                "FourRooms": (0.09, 0.02), "KeyCorridorS3R1": (0.0, 0.0), "RedBlueDoors-6x6": (0.0, 0.0),
+                "Unlock": (0.64, 0.3)}
+TABLE2_AGENTS = ["ppo", "lstm_ppo", "helm", "elsllm"]
+#: the paper's Table 2: the critic's value MSE on Unlock
+PAPER_TABLE2 = {"ppo": 0.0207, "lstm_ppo": 0.1686, "helm": 0.0098, "elsllm": 0.0004}
+#: episodes of the uniform-random policy per Procgen task (16 envs, 6 each at the cpu budget)
+RANDOM_EPISODES = {"smoke": 2, "cpu": 96, "paper": 96}
+RANDOM_SEED = 1_000_000  # evaluation's seed: levels apart from every training seed's
+
+
+def seeds_for(budget: str) -> list[int]:
+    """The seeds of every cell at ``budget``."""
+    return [0] if budget == "smoke" else [0, 1, 2]
