@@ -41,10 +41,14 @@ class Job:
     run: RunDir
     overrides: tuple[str, ...]
 
-    def command(self) -> list[str]:
-        """The process that trains it: a new run in its directory, or the resumption of its checkpoint."""
+    def arguments(self) -> list[str]:
+        """Its train overrides: a new run in its directory, or the resumption of its checkpoint."""
         where = f"resume={self.run.path}" if self.run.has_checkpoint() else f"run_dir={self.run.path}"
-        return [sys.executable, "-m", "elsllm_rl.training", *self.overrides, where, "progress=false"]
+        return [*self.overrides, where, "progress=false"]
+
+    def command(self) -> list[str]:
+        """The process that trains it."""
+        return [sys.executable, "-m", "elsllm_rl.training", *self.arguments()]
 
 
 def _say(line: str) -> None:
@@ -52,6 +56,15 @@ def _say(line: str) -> None:
     pool's threads ran their lines together."""
     sys.stdout.write(line + "\n")
     sys.stdout.flush()
+
+
+def _run_in_process(job: Job, tag: str) -> int:
+    from elsllm_rl.training.cli import main
+
+    _say(f"[{tag}] in process: " + " ".join(job.arguments()))
+    code = main(job.arguments())
+    _say(f"[{tag}] {'finished' if code == 0 else f'FAILED (exit code {code})'}: {job.run.path}")
+    return code
 
 
 def _run_one(job: Job, tag: str, to_log: bool) -> int:
@@ -65,21 +78,25 @@ def _run_one(job: Job, tag: str, to_log: bool) -> int:
     return code
 
 
-def run_jobs(jobs: list[Job], parallel: int, tag: str = "study") -> int:
+def run_jobs(jobs: list[Job], parallel: int, tag: str = "study", in_process: bool = False) -> int:
     """Runs ``jobs`` in order, ``parallel`` at a time (give each ``threads_per_job(parallel)``).
 
     One at a time, a job prints to the terminal and the first failure stops the rest;
     several at a time, each logs to ``study.log`` in its run directory and the others go
-    on. Returns the largest exit code.
+    on. Returns the largest exit code. ``in_process`` (one at a time) trains in this
+    process instead of a new one per job: no interpreter start per run, for short runs
+    (the smoke budget); a run then sets this process's torch threads and seed.
 
     Raises:
-        ValueError: ``parallel`` below 1.
+        ValueError: ``parallel`` below 1, or above 1 in process.
     """
     if parallel < 1:
         raise ValueError(f"--jobs must be at least 1, got {parallel}")
+    if in_process and parallel != 1:
+        raise ValueError("in-process jobs run one at a time")
     if parallel == 1:
         for job in jobs:
-            if code := _run_one(job, tag, to_log=False):
+            if code := (_run_in_process(job, tag) if in_process else _run_one(job, tag, to_log=False)):
                 return code
         return 0
     with concurrent.futures.ThreadPoolExecutor(parallel) as pool:

@@ -184,12 +184,13 @@ def folders(budget: str, root: str | pathlib.Path | None = None,
 
 def reproduce(budget: str, only: list[str] = PAPER_CLAIMS, root: pathlib.Path | None = None,
               out: pathlib.Path | None = None, parallel: int = 2, extra: list[str] = (), report_only: bool = False,
-              episodes: int | None = None) -> int:
+              episodes: int | None = None, in_process: bool = False) -> int:
     """Runs (resumably) and reports the named experiments at ``budget``; returns the exit
-    code. Folders: :func:`folders`."""
+    code. Folders: :func:`folders`; ``in_process``: see :func:`~elsllm_rl.experiments.jobs.run_jobs`."""
     root, out, report = folders(budget, root, out)
     if not report_only:
-        code = run_jobs(experiment_jobs(budget, only, root, out, parallel, list(extra)), parallel, tag="reproduce")
+        jobs = experiment_jobs(budget, only, root, out, parallel, list(extra))
+        code = run_jobs(jobs, parallel, tag="reproduce", in_process=in_process)
         if code:
             logger.error("a run failed (exit code %d); its study.log says why", code)
             return code

@@ -82,10 +82,9 @@ def test_ray_batches_equal_multisync_batches_and_a_dead_worker_is_reported(ray_i
 
 
 def _train(args):
-    spec = importlib.util.spec_from_file_location("train_recipe", ROOT / "recipes" / "train.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.main(args)
+    from elsllm_rl.training.cli import main
+
+    return main(args)
 
 
 def _rows(run_dir):

@@ -1,26 +1,28 @@
-"""recipes/reproduce.py: the plan, the verdict rule, and the smoke budget end to end (CI)."""
+"""The paper's experiments: the plan, the verdict rules, the report and the smoke budget end to end (CI)."""
 from __future__ import annotations
 
-import importlib.util
+import json
 import pathlib
 import subprocess
 import sys
 
 import pytest
 
+from elsllm_rl.experiments import claims, jobs, plan, report, reproduce, specs
+from elsllm_rl.experiments.plan import plan_table
+from elsllm_rl.run import RunDir
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("reproduce_recipe", ROOT / "recipes" / "reproduce.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+def print_plan(*args, **kwargs):
+    lines, left = plan_table(*args, **kwargs)
+    print("\n".join(lines))
+    return left
 
 
 def test_compare_says_ahead_behind_level_and_why_not():
-    compare = _module().compare
+    compare = claims.compare
     assert compare([0.9, 0.92, 0.91], [0.1, 0.12, 0.11])[0] == "ahead"
     assert compare([0.1, 0.12, 0.11], [0.9, 0.92, 0.91])[0] == "behind"
     assert compare([0.1, 0.9, 0.5], [0.2, 0.8, 0.5])[0] == "level"
@@ -33,36 +35,34 @@ def test_compare_says_ahead_behind_level_and_why_not():
     assert compare([float("nan")], [0.4])[0] == "no episode ended"
 
 
-def test_table1_sets_dtqn_beside_the_seeds_numbers_and_needs_the_three_long_tasks():
-    reproduce = _module()
-    assert reproduce._against_seed(0.5, 0.4, 0.6, 0.94) == "below (worse)"
-    assert reproduce._against_seed(0.01, 0.005, 0.02, 0.0207, lower_is_better=True) == "below (better)"
-    assert reproduce._against_seed(0.3, 0.1, 0.5, 0.31) == "level"
-    envs = reproduce.MINIGRID
+def test_table1_sets_dtqn_beside_the_papers_numbers_and_needs_the_three_long_tasks():
+    assert claims.against_paper(0.5, 0.4, 0.6, 0.94) == "below (worse)"
+    assert claims.against_paper(0.01, 0.005, 0.02, 0.0207, lower_is_better=True) == "below (better)"
+    assert claims.against_paper(0.3, 0.1, 0.5, 0.31) == "level"
+    envs = specs.MINIGRID
     finals = {("DoorKey-5x5", "dtqn"): [0.95, 0.96, 0.97], ("Unlock", "dtqn"): [0.1, 0.2, 0.3]}
-    _, _, verdict, rows = reproduce._table1(finals, envs)
+    _, _, verdict, rows = report._table1(finals, envs)
     assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
     assert "| DoorKey-5x5 | 0.960 [0.950, 0.970] | 3 | 0.94 ± 0.00 | above (better) |" in rows
     # one seed is no interval: it is shown, read as too few seeds, and does not count as run
     one = {**finals, ("FourRooms", "dtqn"): [0.0]}
-    _, _, verdict, rows = reproduce._table1(one, envs)
+    _, _, verdict, rows = report._table1(one, envs)
     assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
     assert "| FourRooms | 0.000 [0.000, 0.000] | 1 | 0.09 ± 0.02 | too few seeds |" in rows
     finals.update({("FourRooms", "dtqn"): [0.0] * 3, ("RedBlueDoors-6x6", "dtqn"): [0.0] * 3})
-    assert reproduce._table1(finals, envs)[2] == "holds"
+    assert report._table1(finals, envs)[2] == "holds"
     finals[("FourRooms", "dtqn")] = [0.95] * 3
-    assert reproduce._table1(finals, envs)[2] == "does not hold"
+    assert report._table1(finals, envs)[2] == "does not hold"
 
 
 def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
-    reproduce = _module()
-    runs = reproduce.plan("cpu", ["fig5", "fig6", "fig7", "fig8", "table1", "table2"])
+    runs = plan.plan("cpu", ["fig5", "fig6", "fig7", "fig8", "table1", "table2"])
     assert len(runs) == 3 * 3 + 7 * 5 * 3 + 4 * 4 * 3 + 3 * 3
     frames = {(exp, env, agent): f for exp, env, agent, _, f in runs}
     assert frames[("fig6", "Unlock", "elsllm")] == 600_000 and frames[("fig6", "DoorKey-5x5", "ppo")] == 300_000
     assert frames[("fig6", "Unlock", "dtqn")] == 300_000  # half at the cpu budget
     assert {f for (exp, *_), f in frames.items() if exp == "fig7"} == {50_000}
-    paper = {(exp, env, agent): f for exp, env, agent, _, f in reproduce.plan("paper", ["fig6", "fig7"])}
+    paper = {(exp, env, agent): f for exp, env, agent, _, f in plan.plan("paper", ["fig6", "fig7"])}
     assert paper[("fig6", "FourRooms", "ppo")] == 2000 * 2048 and paper[("fig6", "DoorKey-6x6", "ppo")] == 1000 * 2048
     assert paper[("fig7", "procgen:miner", "elsllm")] == 25_000_000
     out = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--dry-run"], cwd=ROOT,
@@ -72,7 +72,6 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
 
 
 def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
-    reproduce = _module()
     for base, seed in ((tmp_path / "out", 0), (tmp_path / "runs", 1)):
         run = base / "fig6" / f"ppo_DoorKey-5x5_s{seed}"
         run.mkdir(parents=True)
@@ -80,66 +79,58 @@ def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
     short = tmp_path / "runs" / "fig6" / "ppo_DoorKey-5x5_s2"  # under way: not finished
     short.mkdir()
     (short / "summary.json").write_text('{"frames": 100000}')
-    left = reproduce.print_plan("cpu", ["fig6"], 2, tmp_path / "runs", tmp_path / "out")
+    left = print_plan("cpu", ["fig6"], 2, tmp_path / "runs", tmp_path / "out")
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if "DoorKey-5x5" in line and " ppo " in line)
     assert row.split()[3:5] == ["3", "2"] and "left: 103 runs not finished" in out
-    assert 0 < left < reproduce.print_plan("cpu", ["fig6"], 2)
+    assert 0 < left < print_plan("cpu", ["fig6"], 2)
     capsys.readouterr()
-    for _, env, agent, seed, frames in reproduce.plan("cpu", ["fig8"]):  # every run finished: nothing left
-        run = reproduce.study._run_dir(tmp_path / "all" / "fig8", agent, env, seed)
+    for _, env, agent, seed, frames in plan.plan("cpu", ["fig8"]):  # every run finished: nothing left
+        run = RunDir.named(tmp_path / "all" / "fig8", agent, env, seed).path
         run.mkdir(parents=True)
         (run / "summary.json").write_text(f'{{"frames": {frames}}}')
-    assert reproduce.print_plan("cpu", ["fig8"], 2, None, tmp_path / "all") == 0
+    assert print_plan("cpu", ["fig8"], 2, None, tmp_path / "all") == 0
     assert "left: nothing; every run of the plan is finished" in capsys.readouterr().out
-    bad = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--only", "fig9"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120, check=False)
-    assert bad.returncode == 2 and "unknown experiment(s) fig9" in bad.stderr
+    with pytest.raises(ValueError, match="unknown experiment\\(s\\) fig9"):
+        reproduce.resolve_only("fig6,fig9")
 
 
 def test_the_dry_run_clocks_the_rgb_view_apart_from_the_symbolic_one(capsys, monkeypatch):
-    reproduce = _module()
-    assert reproduce.obs_mode_of(["lm=tiny", "env_options={obs_mode: rgb}"]) == "rgb"
-    assert reproduce.obs_mode_of([]) is None
-    assert reproduce.family("DoorKey-5x5") == "rgb"  # MiniGrid's default view
-    assert reproduce.family("DoorKey-5x5", "symbolic") == "grid" != reproduce.family("RandomMaze")
-    assert reproduce.family("procgen:maze", "rgb") == "procgen"
+    assert plan.obs_mode_of(["lm=tiny", "env_options={obs_mode: rgb}"]) == "rgb"
+    assert plan.obs_mode_of([]) is None
+    assert plan.family("DoorKey-5x5") == "rgb"  # MiniGrid's default view
+    assert plan.family("DoorKey-5x5", "symbolic") == "grid" != plan.family("RandomMaze")
+    assert plan.family("procgen:maze", "rgb") == "procgen"
     # the same runs take longer on the RGB view (a CNN over 56x56 images) than on the symbolic one
-    hours_rgb = reproduce.print_plan("cpu", ["fig6rgb"], 2)
-    rgb = reproduce.EXPERIMENTS["fig6rgb"]
-    symbolic = reproduce.Experiment("fig6rgb", rgb.title, rgb.envs, rgb.agents, rgb.frames,
-                                    ["env_options={obs_mode: symbolic}"])
-    monkeypatch.setitem(reproduce.EXPERIMENTS, "fig6rgb", symbolic)
-    assert hours_rgb > reproduce.print_plan("cpu", ["fig6rgb"], 2) > 0
+    hours_rgb = print_plan("cpu", ["fig6rgb"], 2)
+    rgb = specs.EXPERIMENTS["fig6rgb"]
+    symbolic = specs.Experiment("fig6rgb", rgb.title, rgb.envs, rgb.agents, rgb.frames,
+                                ["env_options={obs_mode: symbolic}"])
+    monkeypatch.setitem(specs.EXPERIMENTS, "fig6rgb", symbolic)
+    assert hours_rgb > print_plan("cpu", ["fig6rgb"], 2) > 0
     capsys.readouterr()
 
 
 def test_the_dry_run_clocks_randommaze_by_its_own_runs_once_committed(capsys, monkeypatch):
-    reproduce = _module()
-
     def ppo_hours():
-        reproduce.print_plan("cpu", ["fig5"], 2)
+        print_plan("cpu", ["fig5"], 2)
         row = next(line for line in capsys.readouterr().out.splitlines() if " ppo " in line)
         return float(row.split()[-1])
 
-    monkeypatch.setattr(reproduce, "measured_fps", lambda: {("ppo", "grid"): 1000.0})
+    monkeypatch.setattr(plan, "measured_fps", lambda results: {("ppo", "grid"): 1000.0})
     assert ppo_hours() == round(3 * 300_000 / 1000 / 3600, 1)  # no RandomMaze run yet: the grid's clock
-    monkeypatch.setattr(reproduce, "measured_fps", lambda: {("ppo", "grid"): 1000.0, ("ppo", "randommaze"): 250.0})
+    monkeypatch.setattr(plan, "measured_fps", lambda results: {("ppo", "grid"): 1000.0, ("ppo", "randommaze"): 250.0})
     assert ppo_hours() == 1.0
     # an agent with none of its own RandomMaze runs: its symbolic rate times the others' RandomMaze/symbolic ratio
-    monkeypatch.setattr(reproduce, "measured_fps", lambda: {("elsllm", "grid"): 1000.0, ("ppo", "grid"): 1000.0,
+    monkeypatch.setattr(plan, "measured_fps", lambda results: {("elsllm", "grid"): 1000.0, ("ppo", "grid"): 1000.0,
                                                             ("ppo", "randommaze"): 250.0})
-    reproduce.print_plan("cpu", ["fig5"], 2)
+    print_plan("cpu", ["fig5"], 2)
     row = next(line for line in capsys.readouterr().out.splitlines() if " elsllm " in line)
     assert float(row.split()[-1]) == 1.0
 
 
 def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path, monkeypatch):
-    import json
-
-    reproduce = _module()
-    monkeypatch.setattr(reproduce, "ROOT", tmp_path)
-    monkeypatch.setattr(reproduce, "tuned_agents", lambda: {"ppo", "elsllm_train_input"})
+    monkeypatch.setattr(plan, "tuned_agents", lambda: {"ppo", "elsllm_train_input"})
 
     def commit(name, agent, settings, fps):
         run = tmp_path / "docs" / "results" / name
@@ -151,77 +142,68 @@ def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path,
     commit("old_a", "elsllm_train_input", None, 40.0)  # before settings= existed: HELM's
     commit("old_b", "elsllm_train_input", "helm", 50.0)
     commit("old_c", "dtqn", "helm", 70.0)
-    assert reproduce.measured_fps()[("elsllm_train_input", "grid")] == 45.0  # none at the grid's settings yet
+    assert plan.measured_fps(tmp_path / "docs" / "results")[("elsllm_train_input", "grid")] == 45.0  # none at the grid's settings yet
     commit("new", "elsllm_train_input", "tuned", 120.0)
     commit("ppo_helm", "ppo", "helm", 900.0)
-    fps = reproduce.measured_fps()
+    fps = plan.measured_fps(tmp_path / "docs" / "results")
     assert fps[("elsllm_train_input", "grid")] == 120.0  # only the run at the settings the grid gives it
     assert fps[("ppo", "grid")] == 900.0 and fps[("dtqn", "grid")] == 70.0  # otherwise every run counts
 
 
-def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path, monkeypatch):
-    reproduce = _module()
-    seen = {}
-
-    def capture(todo, jobs, tag):
-        seen.update(todo=todo, jobs=jobs)
-        return 0
-
-    monkeypatch.setattr(reproduce.study, "run_commands", capture)
+def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path):
     committed = tmp_path / "out" / "fig6" / "ppo_DoorKey-5x5_s0"
     committed.mkdir(parents=True)
     (committed / "summary.json").write_text('{"frames": 300000}')
-    assert reproduce.run_experiments("cpu", ["table1"], tmp_path / "runs", tmp_path / "out", 2, []) == 0
-    names = [run_dir.name for run_dir, _ in seen["todo"]]
-    assert seen["jobs"] == 2 and len(names) == 7 * 5 * 3 - 1 and "ppo_DoorKey-5x5_s0" not in names
+    todo = reproduce.experiment_jobs("cpu", ["table1"], tmp_path / "runs", tmp_path / "out", 2)
+    names = [job.run.path.name for job in todo]
+    assert len(names) == 7 * 5 * 3 - 1 and "ppo_DoorKey-5x5_s0" not in names
     tasks = [name.split("_")[-2] for name in names]
-    assert tasks == sorted(tasks, key=reproduce.MINIGRID.index)  # one task's runs before the next task's
-    first = dict(arg.split("=", 1) for arg in seen["todo"][names.index("dtqn_DoorKey-5x5_s0")][1][2:] if "=" in arg)
+    assert tasks == sorted(tasks, key=specs.MINIGRID.index)  # one task's runs before the next task's
+    cmd = todo[names.index("dtqn_DoorKey-5x5_s0")].command()
+    assert cmd[:3] == [sys.executable, "-m", "elsllm_rl.training"]
+    first = dict(arg.split("=", 1) for arg in cmd[3:])
     assert first["total_frames"] == "150000" and first["threads"] == "1" and "device" not in first
-    reproduce.run_experiments("paper", ["fig8"], tmp_path / "runs", tmp_path / "out", 1, ["device=cpu"])
-    for _, cmd in seen["todo"]:  # the paper's budget takes a GPU where there is one; the user's word wins
+    assert first["run_dir"] == str(tmp_path / "runs" / "fig6" / "dtqn_DoorKey-5x5_s0")
+    todo = reproduce.experiment_jobs("paper", ["fig8"], tmp_path / "runs", tmp_path / "out", 1, ["device=cpu"])
+    for job in todo:  # the paper's budget takes a GPU where there is one; the user's word wins
+        cmd = job.command()
         assert cmd.index("device=auto") < cmd.index("device=cpu")
         assert "settings=tuned" in cmd  # the ablations at ELSLLM's sweep choice (tuned.yaml same_as), as ELSLLM
-    assert len(seen["todo"]) == 9
+    assert len(todo) == 9
 
 
 def test_each_figure_title_states_its_budget_and_procgen_its_own_threshold(tmp_path, monkeypatch):
-    reproduce = _module()
     calls = []
-    monkeypatch.setattr(reproduce.study, "main", lambda argv: calls.append(argv) or 0)
+    monkeypatch.setattr(reproduce, "report_study", lambda *args, **kwargs: calls.append((args, kwargs)))
     monkeypatch.setattr(reproduce, "write_report", lambda *args, **kwargs: None)
     played = []  # the random policy's 96 episodes a task take two minutes: recorded here, not played
     monkeypatch.setattr(reproduce, "random_policy_returns", lambda *args: played.append(args))
     run = tmp_path / "runs" / "fig7" / "ppo_procgen-maze_s0"
     run.mkdir(parents=True)
     (run / "summary.json").write_text('{"frames": 50000}')
-    assert reproduce.main(["--budget", "cpu", "--only", "fig7,fig8", "--report-only", "--root",
-                           str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
+    assert reproduce.reproduce("cpu", ["fig7", "fig8"], tmp_path / "runs", tmp_path / "out", report_only=True) == 0
     assert len(calls) == 1  # fig8 has no runs here: no report for it
-    argv = calls[0]
-    assert argv[:1] == ["report"] and argv[argv.index("--title") + 1] == "Figure 7: Procgen (memory mode), cpu budget"
-    assert argv[argv.index("--threshold") + 1] == "5"  # half a level's 10, not MiniGrid's 0.8
+    (root, out), kwargs = calls[0]
+    assert (root, out) == (tmp_path / "runs" / "fig7", tmp_path / "out" / "fig7")
+    assert kwargs["title"] == "Figure 7: Procgen (memory mode), cpu budget"
+    assert kwargs["threshold"] == 5.0  # half a level's 10, not MiniGrid's 0.8
     floor = tmp_path / "out" / "fig7" / "random_policy.json"  # played before the figure, which draws it
-    assert played == [(reproduce.EXPERIMENTS["fig7"].envs["cpu"], floor, 96)]
-    assert argv[argv.index("--floor") + 1] == str(floor)
+    assert played == [(specs.EXPERIMENTS["fig7"].envs["cpu"], floor, 96)]
+    assert kwargs["floor"] == floor
 
 
 def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_path):
-    reproduce = _module()
     out = tmp_path / "out"
     out.mkdir()
-    report = reproduce.write_report("cpu", out, ["fig6", "table1"]).read_text()
-    assert report.count("**Verdict: ") == 8 and "### Figure 5:" in report and "### Table 2:" in report
-    assert "**Verdict: inconclusive at this budget (not run)" in report and "### The RGB partial view" not in report
+    text = report.write_report("cpu", out, ["fig6", "table1"]).read_text()
+    assert text.count("**Verdict: ") == 8 and "### Figure 5:" in text and "### Table 2:" in text
+    assert "**Verdict: inconclusive at this budget (not run)" in text and "### The RGB partial view" not in text
     (out / "fig6rgb").mkdir()  # the opt-in section appears once its results are there
-    assert "### The RGB partial view" in reproduce.write_report("cpu", out, ["fig5"]).read_text()
+    assert "### The RGB partial view" in report.write_report("cpu", out, ["fig5"]).read_text()
     assert [p.name for p in out.iterdir() if p.is_file()] == ["REPORT.md"]  # written whole: no partial file left
 
 
 def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
-    import json
-
-    reproduce = _module()
     out = tmp_path / "out"
     finals = {("fig6", "ppo"): [0.96, 0.95, 0.97], ("fig6rgb", "ppo"): [0.50, 0.40, 0.45],
               ("fig6", "elsllm"): [0.96, 0.96, 0.95], ("fig6rgb", "elsllm"): [0.95, 0.96, 0.96]}
@@ -230,8 +212,7 @@ def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
             run = out / exp / f"{agent}_DoorKey-5x5_s{seed}"
             run.mkdir(parents=True)
             (run / "summary.json").write_text(json.dumps({"env": "DoorKey-5x5", "agent": agent, "final_return": value}))
-    report = reproduce.write_report("cpu", out, ["fig6rgb"]).read_text()
-    section = report.split("### The RGB partial view")[1]
+    section = report.write_report("cpu", out, ["fig6rgb"]).read_text().split("### The RGB partial view")[1]
     assert "| DoorKey-5x5 | ahead (+0.507" in section  # ELSLLM vs PPO on RGB, then on the symbolic view:
     assert "| DoorKey-5x5 | level (-0.003" in section.split("on the symbolic view")[1]
     assert "| DoorKey-5x5 | ppo | 0.960 (3) | 0.450 (3) | lower (-0.510" in section
@@ -240,9 +221,6 @@ def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
 
 
 def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path):
-    import json
-
-    reproduce = _module()
     out = tmp_path / "out"
     # every variant ends at 0.95; ELSLLM gets there after 1,000 frames, TrainLLM after 3,000
     first = {"elsllm": 1, "elsllm_train_input": 1, "elsllm_train_llm": 3}
@@ -256,7 +234,7 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
                     for i in range(4)]
             (run / "metrics.csv").write_text("iteration,frames,fps,episode_return,episode_length,success_rate,"
                                              "episodes\n" + "\n".join(rows) + "\n")
-    section = reproduce.write_report("cpu", out, ["fig8"]).read_text().split("### Figure 8")[1]
+    section = report.write_report("cpu", out, ["fig8"]).read_text().split("### Figure 8")[1]
     verdict_rows, auc_rows = section.split("The area under the return curve")
     assert "| Unlock | level (+0.000" in verdict_rows  # the verdict: the same final return
     assert "not part of the verdict" in auc_rows
@@ -265,9 +243,6 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
 
 
 def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
-    import json
-
-    reproduce = _module()
     out = tmp_path / "out"
     # ELSLLM ahead on Dodgeball and Miner; on Caveflyer every agent low, HELM not run
     returns = {"procgen:dodgeball": {"elsllm": 4.0, "ppo": 2.0, "lstm_ppo": 2.0, "helm": 2.0},
@@ -284,7 +259,7 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
     (out / "fig7" / "random_policy.json").write_text(json.dumps(
         {"procgen:miner": {"episodes": 4, "returns": [0.0, 1.0, 0.0, 1.0]},
          "procgen:caveflyer": {"episodes": 4, "returns": [1.0, 1.2, 1.0, 1.2]}}))
-    section = reproduce.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
+    section = report.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
     assert "**Verdict: holds.**" in section  # Maze and Caveflyer do not decide it
     assert "| procgen:caveflyer | level (+0.000" in section
     means = section.split("Each agent's final return")[1]
@@ -296,7 +271,6 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
 
 
 def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, monkeypatch):
-    reproduce = _module()
     path = tmp_path / "fig7" / "random_policy.json"
     import torch
 
@@ -314,9 +288,9 @@ def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, m
     def refuse(*args, **kwargs):
         raise AssertionError("played again")
 
-    from elsllm_rl.evaluation import rollouts
+    import elsllm_rl.evaluation
 
-    monkeypatch.setattr(rollouts, "run_episodes", refuse)
+    monkeypatch.setattr(elsllm_rl.evaluation, "run_episodes", refuse)
     assert reproduce.random_policy_returns(["DoorKey-5x5"], path, 2) == first  # read back, not played
     with pytest.raises(AssertionError, match="played again"):
         reproduce.random_policy_returns(["DoorKey-5x5"], path, 4)  # another episode count is played
@@ -324,26 +298,21 @@ def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, m
 
 @pytest.mark.procgen
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
-    res = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "smoke", "--root", str(tmp_path)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=1200, check=False)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    report = (tmp_path / "results" / "REPORT.md").read_text()
+    assert reproduce.reproduce("smoke", list(specs.PAPER_CLAIMS), tmp_path, parallel=1, in_process=True) == 0
+    text = (tmp_path / "results" / "REPORT.md").read_text()
     for claim in ("Figure 5:", "Figure 6: ELSLLM best", "Figure 6: HELM significantly inferior",
                   "Figure 6: LSTM-PPO mixed", "Table 1:", "Figure 7:", "Figure 8:", "Table 2:"):
-        assert f"### {claim}" in report, claim
-    assert report.count("**Verdict: ") == 8
+        assert f"### {claim}" in text, claim
+    assert text.count("**Verdict: ") == 8
     for name in ("fig5", "fig6", "fig7", "fig8"):
         assert (tmp_path / "results" / name / "README.md").is_file(), name
     assert (tmp_path / "results" / "table2" / "value_error.json").is_file()
-    assert "(2 episodes)" in report.split("### Figure 7")[1]  # the random policy's floor, played on Maze
+    assert "(2 episodes)" in text.split("### Figure 7")[1]  # the random policy's floor, played on Maze
 
 
 def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_checkpoints(tmp_path, monkeypatch):
-    import json
-
-    reproduce = _module()
     root, out = tmp_path / "runs", tmp_path / "out"
-    frames = reproduce.EXPERIMENTS["fig6"].frames_for("Unlock", "cpu")
+    frames = specs.EXPERIMENTS["fig6"].frames_for("Unlock", "cpu")
 
     def evaluation(seed, mse):
         return {"agent": "ppo", "seed": seed, "frames": frames,
@@ -358,17 +327,16 @@ def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_c
         (run / "summary.json").write_text(json.dumps({"frames": run_frames}))
     calls = []
 
-    def evaluate(cmd, cwd):
-        calls.append(cmd[2])
-        pathlib.Path(cmd[cmd.index("--json") + 1]).write_text(json.dumps(evaluation(1, 0.03)))
-        return 0
+    def evaluate(run_dir, episodes, sample, value_error):
+        calls.append((str(run_dir), episodes, sample, value_error))
+        return evaluation(1, 0.03)
 
-    monkeypatch.setattr(reproduce.subprocess, "call", evaluate)
+    monkeypatch.setattr(reproduce, "evaluate_run", evaluate)
     reproduce.value_error_table("cpu", root, out, episodes=2)
     reproduce.value_error_table("cpu", root, out, episodes=2)  # already evaluated: not again
-    assert calls == [str(root / "fig6" / "ppo_Unlock_s1")]
+    assert calls == [(str(root / "fig6" / "ppo_Unlock_s1"), 2, True, True)]
     ppo = json.loads((out / "table2" / "value_error.json").read_text())["ppo"]
     assert ppo["seeds"] == [0, 1] and ppo["per_seed"] == {"0": 0.01, "1": 0.03}
     assert ppo["mse"] == pytest.approx(0.02) and ppo["states"] == 40
-    report = reproduce.write_report("cpu", out, ["table2"]).read_text()
-    assert "| ppo | 0.0200 [" in report and "s0 0.0100, s1 0.0300" in report
+    text = report.write_report("cpu", out, ["table2"]).read_text()
+    assert "| ppo | 0.0200 [" in text and "s0 0.0100, s1 0.0300" in text

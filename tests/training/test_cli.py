@@ -1,9 +1,9 @@
-"""recipes/train.py as a user meets it: one-line errors, nothing overwritten, kill and resume."""
+"""The training command line (recipes/train.py) as a user meets it: one-line errors, nothing
+overwritten, kill and resume."""
 from __future__ import annotations
 
 import csv
 import hashlib
-import importlib.util
 import json
 import os
 import pathlib
@@ -14,18 +14,13 @@ import time
 
 import pytest
 
+from elsllm_rl.training.cli import main as train_main
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = [
     "env_options={obs_mode: symbolic}", "lm=tiny", "window=16", "num_envs=2", "rollout_len=16",
     "minibatches=2", "epochs=1", "features=16", "progress=false",
 ]
-
-
-def _train_module():
-    spec = importlib.util.spec_from_file_location("train_recipe", ROOT / "recipes" / "train.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _digest(run_dir: pathlib.Path) -> dict[str, str]:
@@ -36,7 +31,7 @@ def _digest(run_dir: pathlib.Path) -> dict[str, str]:
 def finished_run(tmp_path_factory):
     """A finished tiny PPO run to resume from."""
     run_dir = tmp_path_factory.mktemp("runs") / "ppo_run"
-    code = _train_module().main(["agent=ppo", "total_frames=32", f"run_dir={run_dir}", *TINY])
+    code = train_main(["agent=ppo", "total_frames=32", f"run_dir={run_dir}", *TINY])
     assert code == 0
     return run_dir
 
@@ -60,7 +55,7 @@ BAD = {
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_input_is_one_line_and_a_non_zero_exit(case, capsys, tmp_path):
     args, expected = BAD[case]
-    code = _train_module().main([*TINY, f"run_dir={tmp_path / 'r'}", *args])
+    code = train_main([*TINY, f"run_dir={tmp_path / 'r'}", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert len(err.splitlines()) == 1, err
@@ -71,16 +66,16 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(case, capsys, tmp_path):
 @pytest.mark.parametrize("other", [["agent=elsllm"], ["env=Unlock"]])
 def test_resume_from_another_agent_or_env_is_refused_and_overwrites_nothing(finished_run, other, capsys):
     before = _digest(finished_run)
-    code = _train_module().main(["agent=ppo", f"resume={finished_run}", *TINY, *other])
+    code = train_main(["agent=ppo", f"resume={finished_run}", *TINY, *other])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1
-    assert "is from another config" in err and ("agent" in err or "env" in err)
+    assert "a resumed run keeps its config.json" in err and ("agent:" in err or "env:" in err)
     assert _digest(finished_run) == before
 
 
 def test_a_new_run_in_a_finished_run_dir_is_refused(finished_run, capsys):
     before = _digest(finished_run)
-    code = _train_module().main(["agent=ppo", f"run_dir={finished_run}", *TINY])
+    code = train_main(["agent=ppo", f"run_dir={finished_run}", *TINY])
     err = capsys.readouterr().err.strip()
     assert code == 2 and f"pass resume={finished_run}" in err
     assert _digest(finished_run) == before

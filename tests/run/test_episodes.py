@@ -40,3 +40,15 @@ def test_plot_runs_draws_mean_and_spread(tmp_path):
         (d / "metrics.csv").write_text("\n".join(rows) + "\n")
     out = plot_runs(sorted(tmp_path.glob("ppo_*")), tmp_path / "curves.png")
     assert out.is_file() and out.stat().st_size > 5000
+
+
+def test_curves_are_labelled_by_agent_env_and_an_optional_config_key(tmp_path):
+    import json
+
+    from elsllm_rl.run.curves import _label
+
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps({"agent": "ppo", "env": "DoorKey-5x5"}))
+    (run / "config.json").write_text(json.dumps({"collector": "local"}))
+    assert _label(run, "collector") == "PPO DoorKey-5x5 collector=local"

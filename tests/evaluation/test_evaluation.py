@@ -1,10 +1,7 @@
-"""recipes/evaluate.py: a trained run's episodes with confidence intervals, and its GIF."""
+"""A trained run rebuilt from its checkpoint: its episodes, its GIF, its critic's value error."""
 from __future__ import annotations
 
-import json
 import pathlib
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -15,7 +12,6 @@ from elsllm_rl.evaluation.trained_agent import load_trained_agent
 from elsllm_rl.run import load_config
 from elsllm_rl.training import train
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = [
     "env_options={obs_mode: symbolic}", "lm=tiny", "window=16", "num_envs=2", "rollout_len=16",
     "minibatches=2", "epochs=1", "features=16", "lstm_hidden=16", "progress=false", "total_frames=64",
@@ -69,25 +65,24 @@ def test_symbolic_view_is_drawn_as_a_picture():
     assert img.shape == (112, 112, 3) and img.dtype.name == "uint8"
 
 
-def test_evaluate_py_prints_intervals_and_writes_the_gif_and_json(tmp_path):
+def test_evaluate_run_gives_intervals_the_value_error_the_gif_and_repeats(tmp_path):
+    from elsllm_rl.analysis.run_evaluation import evaluate_run
+
     run_dir = _trained(tmp_path, "elsllm")
-    gif, out = tmp_path / "episode.gif", tmp_path / "eval.json"
-    res = subprocess.run(
-        [sys.executable, "recipes/evaluate.py", str(run_dir), "--episodes", "4", "--gif", str(gif), "--json", str(out),
-         "--value-error"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert "4 greedy episodes" in res.stdout and "95% CI" in res.stdout
-    figures = json.loads(out.read_text())
-    assert figures["episodes"] == 4 and len(figures["return"]["ci95"]) == 2
-    assert "value MSE" in res.stdout and figures["value_error"]["episodes"] == 4
+    gif = tmp_path / "episode.gif"
+    figures = evaluate_run(run_dir, episodes=4, value_error=True, gif=gif)
+    assert figures["episodes"] == 4 and figures["mode"] == "greedy" and len(figures["return"]["ci95"]) == 2
+    err = figures["value_error"]
+    assert err["episodes"] == 4 and err["low"] <= err["mse"] <= err["high"]
     with Image.open(gif) as img:
         assert img.n_frames == figures["gif"]["length"] + 1
         assert img.width > img.height  # the env and the agent's view side by side
-    bad = subprocess.run([sys.executable, "recipes/evaluate.py", str(tmp_path / "nothing")],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "holds no checkpoint.pt" in bad.stderr
+    torch.manual_seed(123)  # the caller's stream does not change a sampled evaluation, nor is it changed
+    state = torch.get_rng_state()
+    sampled = evaluate_run(run_dir, episodes=4, sample=True)
+    assert torch.equal(torch.get_rng_state(), state)
+    assert evaluate_run(run_dir, episodes=4, sample=True) == sampled
+    assert evaluate_run(_trained(tmp_path, "dtqn"), episodes=2, value_error=True)["value_error"] is None
 
 
 def test_value_error_compares_the_critic_with_the_discounted_returns(tmp_path):
@@ -100,7 +95,6 @@ def test_value_error_compares_the_critic_with_the_discounted_returns(tmp_path):
         assert err["episodes"] == 4 and err["states"] == sum(err["episode_length"])
         pooled = sum(m * n for m, n in zip(err["episode_mse"], err["episode_length"], strict=True)) / err["states"]
         assert err["mse"] == pytest.approx(pooled)
-        assert err["low"] <= err["mse"] <= err["high"]
     assert load_trained_agent(_trained(tmp_path, "dtqn"), num_envs=2).value_policy is None
 
 

@@ -1,0 +1,54 @@
+"""A run's configuration: shipped with the package, per task family, and a resume that reads its own."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+import yaml
+
+from elsllm_rl.run import ConfigMismatchError, config_dir, load_config
+from elsllm_rl.run.config import normalise_legacy, tuned_settings
+from elsllm_rl.training import train
+
+TINY = ["env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=16", "minibatches=2",
+        "epochs=1", "features=16", "progress=false", "total_frames=32"]
+
+
+def test_a_tuned_run_resumes_after_tuned_yaml_changes(tmp_path):
+    configs = tmp_path / "configs"
+    shutil.copytree(config_dir(), configs)
+    run = tmp_path / "run"
+    cfg = load_config(["agent=ppo", "settings=tuned", f"run_dir={run}", *TINY], config_dir=configs)
+    train(cfg)
+    # the sweep picks another lr for PPO afterwards: a new run takes it, the old one resumes as it was
+    tuned = yaml.safe_load((configs / "tuned.yaml").read_text())
+    tuned["ppo"]["minigrid"]["settings"]["lr"] = 1.5e-3
+    (configs / "tuned.yaml").write_text(yaml.safe_dump(tuned))
+    assert load_config(["agent=ppo", "settings=tuned", *TINY], config_dir=configs)["lr"] == 1.5e-3
+    resumed = load_config([f"resume={run}", "total_frames=64"], config_dir=configs)
+    assert resumed["lr"] == cfg["lr"] != 1.5e-3 and resumed["total_frames"] == 64
+    assert train(resumed)["frames"] == 64
+    # only the run-only keys may change on a resume; a repeated value is no change
+    assert load_config([f"resume={run}", "agent=ppo", f"lr={cfg['lr']}"], config_dir=configs)["lr"] == cfg["lr"]
+    with pytest.raises(ConfigMismatchError, match="only the run-only keys .* may change .*lr: the run has"):
+        load_config([f"resume={run}", "lr=0.1"], config_dir=configs)
+    with pytest.raises(FileNotFoundError, match="no config.json there"):
+        load_config([f"resume={tmp_path / 'nothing'}"])
+
+
+def test_tuned_settings_are_keyed_by_agent_and_task_family():
+    minigrid = tuned_settings("ppo", "DoorKey-5x5")
+    assert tuned_settings("ppo", "procgen:maze") == minigrid  # said in the file: same_as minigrid, untuned there
+    assert tuned_settings("elsllm_train_llm", "Unlock") == tuned_settings("elsllm", "Unlock")
+
+
+def test_legacy_values_of_committed_runs_read_under_their_new_names(tmp_path):
+    assert normalise_legacy({"settings": "helm", "jlp_scale": "seed"}) == {"settings": "per_task",
+                                                                          "jlp_scale": "paper"}
+    run = tmp_path / "old"
+    run.mkdir()
+    saved = {**load_config(["agent=ppo", *TINY]), "settings": "helm", "jlp_scale": "seed"}
+    (run / "config.json").write_text(json.dumps(saved))
+    cfg = load_config([f"resume={run}"])
+    assert (cfg["settings"], cfg["jlp_scale"]) == ("per_task", "paper")
