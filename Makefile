@@ -18,8 +18,10 @@ run: setup
 	@if [ -f $(MAIN_RUN)/checkpoint.pt ]; then resume="resume=$(MAIN_RUN)"; else resume="run_dir=$(MAIN_RUN)"; fi; \
 	$(PY) recipes/train.py $(MAIN_ARGS) $$resume $(ARGS)
 
-# The test suite (CI runs exactly this).
+# The test suite (CI runs exactly this): ruff, the layers contract (import-linter), then pytest.
 test: setup
+	.venv/bin/ruff check .
+	.venv/bin/lint-imports --no-cache
 	$(PY) -m pytest -n 2 -q --timeout 600 $(ARGS)
 
 bench: setup

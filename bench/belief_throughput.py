@@ -158,10 +158,12 @@ def main() -> None:
         f"(384 wide, 6 layers, 30,522-word vocabulary), beta={args.beta}, dot-product retrieval, "
         f"DoorKey-5x5 symbolic tokens (d_in={token_dim}, folded retrieval), random policy. env-steps/s of the "
         "belief alone (no env stepping). Incremental: steady state over one re-encode cycle "
-        "(W - keep steps, keep = W/4, the default) after the window has filled. Recompute: the Hugging Face model's full causal "
+        "(W - keep steps, keep = W/4, the default) after the window has filled. Recompute: the Hugging Face model's "
+        "full causal "
         "pass over the last W tokens of every env, every step.",
         "",
-        "| W | envs | recompute env-steps/s | incremental env-steps/s | incremental/recompute | incremental + retrieval cache env-steps/s | cache hit rate | FLOP per env-step (M) |",
+        "| W | envs | recompute env-steps/s | incremental env-steps/s | incremental/recompute "
+        "| incremental + retrieval cache env-steps/s | cache hit rate | FLOP per env-step (M) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:

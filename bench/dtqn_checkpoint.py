@@ -65,10 +65,17 @@ def main() -> None:
     if any(s <= 0 for s in args.steps) or args.repeats < 1:
         raise SystemExit(f"--steps must be positive and --repeats at least 1, got {args.steps}, {args.repeats}")
     torch.set_num_threads(1)
-    lines = ["## DTQN's replay buffer in its checkpoint (`bench/dtqn_checkpoint.py`)", "",
-             (f"MiniGrid symbolic steps, one torch thread; write: `save_checkpoint` of the replay state, fastest "
-              f"and slowest of {args.repeats}; resume: load and refill an empty buffer."), "",
-             "| steps in the buffer | checkpoint MB | write s (fastest-slowest) | resume s |", "| --- | --- | --- | --- |"]
+    lines = [
+        "## DTQN's replay buffer in its checkpoint (`bench/dtqn_checkpoint.py`)",
+        "",
+        (
+            f"MiniGrid symbolic steps, one torch thread; write: `save_checkpoint` of the replay state, fastest "
+            f"and slowest of {args.repeats}; resume: load and refill an empty buffer."
+        ),
+        "",
+        "| steps in the buffer | checkpoint MB | write s (fastest-slowest) | resume s |",
+        "| --- | --- | --- | --- |",
+    ]
     for steps in args.steps:
         size, fast, slow, load = measure(steps, args.repeats)
         lines.append(f"| {steps:,} | {size:.0f} | {fast:.2f}-{slow:.2f} | {load:.2f} |")

@@ -69,14 +69,14 @@ def main() -> None:
     compiled.load_state_dict(base.state_dict())
     try:
         variants["torch.compile"] = (torch.compile(compiled), False)
-    except Exception as err:  # noqa: BLE001 - a missing compiler is a row, not a crash
+    except Exception as err:
         print(f"torch.compile unavailable: {err}")
     best: dict[str, float] = {}
     for r in range(args.rounds):
         for name, (enc, cl) in variants.items():
             try:
                 s = step_seconds(enc, obs, cl, args.repeats)
-            except Exception as err:  # noqa: BLE001
+            except Exception as err:
                 print(f"{name}: failed ({type(err).__name__}: {err})")
                 continue
             best[name] = min(best.get(name, float("inf")), s)

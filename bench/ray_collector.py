@@ -57,7 +57,7 @@ def measure(kind: str, workers: int, batches: int) -> tuple[float, TensorDict]:
                                torch.device("cpu"))
     try:
         t0, data = 0.0, None
-        for i, data in enumerate(collector):
+        for i, _data in enumerate(collector):
             if not in_process:
                 collector.update_policy_weights_()
             if i == 0:
@@ -101,9 +101,12 @@ def main() -> None:
     cfg = load_config([*MAIN, "collector=ray", "num_workers=2"])
     net = get_agent("elsllm").build(make_agent_env(cfg, 8, 0), SimpleNamespace(**cfg))
     per_worker = last[0]
-    keys = sorted(per_worker.keys(True, True), key=lambda k: -per_worker.get(k).numel() * per_worker.get(k).element_size())
+    keys = sorted(
+        per_worker.keys(True, True), key=lambda k: -per_worker.get(k).numel() * per_worker.get(k).element_size()
+    )
     top = ", ".join(
-        f"`{k if isinstance(k, str) else '/'.join(k)}` {per_worker.get(k).numel() * per_worker.get(k).element_size() / 2**10:,.0f} KiB"
+        f"`{k if isinstance(k, str) else '/'.join(k)}` "
+        f"{per_worker.get(k).numel() * per_worker.get(k).element_size() / 2**10:,.0f} KiB"
         for k in keys[:6]
     )
     weights = nbytes(TensorDict.from_module(net.actor))

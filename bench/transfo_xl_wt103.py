@@ -140,22 +140,29 @@ def main() -> None:
     lines = [
         "## TransformerXL at the wt103 shape (`bench/transfo_xl_wt103.py`)",
         "",
-        (f"{platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}; shape "
-        f"`{args.shape}` ({config.n_layer} layers, d_model {config.d_model}, {config.n_head} heads, d_inner "
-        f"{config.d_inner}, vocabulary {config.vocab_size:,} in {len(config.cutoffs) + 1} clusters), random weights, "
-        f"{n} envs, DoorKey-5x5 symbolic tokens (d_in {d_in}) of a random policy; all in one run. Retrieval: folded "
-        f"dot product, beta 1; the cache's hit rate over {STREAM} steps was {hit_rate:.1%}."),
+        (
+            f"{platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}; shape "
+            f"`{args.shape}` ({config.n_layer} layers, d_model {config.d_model}, {config.n_head} heads, d_inner "
+            f"{config.d_inner}, vocabulary {config.vocab_size:,} in {len(config.cutoffs) + 1} clusters), random "
+            f"weights, {n} envs, DoorKey-5x5 symbolic tokens (d_in {d_in}) of a random policy; all in one run. "
+            f"Retrieval: folded dot product, beta 1; the cache's hit rate over {STREAM} steps was {hit_rate:.1%}."
+        ),
         "",
-        "| retrieval | retrieval ms/step | " + " | ".join(f"belief env-steps/s, mem_len {m}" for m in lm_seconds) + " |",
+        "| retrieval | retrieval ms/step | "
+        + " | ".join(f"belief env-steps/s, mem_len {m}" for m in lm_seconds)
+        + " |",
         "| --- | --- | " + " | ".join("---" for _ in lm_seconds) + " |",
         "| none (LM step alone) | 0 | " + " | ".join(f"{n / s:,.0f}" for s in lm_seconds.values()) + " |",
     ]
     for name, r in rates.items():
-        lines.append(f"| {name} | {r * 1e3:,.1f} | " + " | ".join(f"{n / (r + s):,.0f}" for s in lm_seconds.values()) + " |")
+        lines.append(
+            f"| {name} | {r * 1e3:,.1f} | " + " | ".join(f"{n / (r + s):,.0f}" for s in lm_seconds.values()) + " |"
+        )
     lines += [
         "",
         f"Measured end to end (retrieval cache, mem_len {m0}, resets included): {n / e2e:,.0f} env-steps/s. "
-        f"LM step at a full memory: " + ", ".join(f"{s * 1e3:,.0f} ms (mem_len {m})" for m, s in lm_seconds.items())
+        f"LM step at a full memory: "
+        + ", ".join(f"{s * 1e3:,.0f} ms (mem_len {m})" for m, s in lm_seconds.items())
         + f" for {n} envs.",
         "",
         f"Memory: weights {mib(weights)}; Hopfield patterns (the adaptive embedding of every word) "

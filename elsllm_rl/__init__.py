@@ -14,4 +14,4 @@ from elsllm_rl.transforms import (  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["ActionObservationToken", "BeliefTransform", "EpisodeStatistics", "make_env", "__version__"]
+__all__ = ["ActionObservationToken", "BeliefTransform", "EpisodeStatistics", "__version__", "make_env"]

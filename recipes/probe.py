@@ -166,7 +166,8 @@ def main(argv: list[str]) -> int:
         return 0
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="DoorKey-6x6")
-    parser.add_argument("--env-options", default="{obs_mode: symbolic}", help='make_env options, YAML: "{obs_mode: symbolic}"')
+    parser.add_argument("--env-options", default="{obs_mode: symbolic}",
+                        help='make_env options, YAML: "{obs_mode: symbolic}"')
     parser.add_argument("--envs", type=int, default=64, help="envs stepped together")
     parser.add_argument("--steps", type=int, default=320, help="steps per env")
     parser.add_argument("--policy", default="random", help="random (default) or a run directory of recipes/train.py")
@@ -184,14 +185,19 @@ def main(argv: list[str]) -> int:
     try:
         options = yaml.safe_load(args.env_options) or {}
         if not isinstance(options, dict):
-            raise ValueError(f"--env-options must be a mapping such as \"{{obs_mode: symbolic}}\", got {args.env_options!r}")
+            raise ValueError(
+                f'--env-options must be a mapping such as "{{obs_mode: symbolic}}", got {args.env_options!r}'
+            )
         for key in ("envs", "steps"):
             if getattr(args, key) < 1:
                 raise ValueError(f"--{key} must be positive, got {getattr(args, key)}")
         policy = None if args.policy == "random" else pathlib.Path(args.policy)
-        print(f"probe: {args.env} {options}, {args.envs} envs x {args.steps} steps, behaviour {args.policy}", flush=True)
-        data = collect_probe_data(args.env, num_envs=args.envs, steps=args.steps, seed=args.seed,
-                                  env_options=options, policy=policy)
+        print(
+            f"probe: {args.env} {options}, {args.envs} envs x {args.steps} steps, behaviour {args.policy}", flush=True
+        )
+        data = collect_probe_data(
+            args.env, num_envs=args.envs, steps=args.steps, seed=args.seed, env_options=options, policy=policy
+        )
     except (ValueError, FileNotFoundError, ImportError, yaml.YAMLError) as err:
         if args.debug:
             raise
@@ -199,9 +205,11 @@ def main(argv: list[str]) -> int:
         return 2
     collect_s = time.perf_counter() - t0
     lengths = torch.bincount(data.episode.reshape(-1)).float()
-    print(f"collected {data.tokens.shape[0] * data.tokens.shape[1]:,} steps, {data.num_episodes} episodes "
-          f"(mean length {lengths.mean():.1f}) in {collect_s:.0f} s; targets: "
-          + ", ".join(t.name for t in data.targets), flush=True)
+    print(
+        f"collected {data.tokens.shape[0] * data.tokens.shape[1]:,} steps, {data.num_episodes} episodes "
+        f"(mean length {lengths.mean():.1f}) in {collect_s:.0f} s; targets: " + ", ".join(t.name for t in data.targets),
+        flush=True,
+    )
 
     layers = 6
     if args.lm != "minilm":
@@ -213,8 +221,11 @@ def main(argv: list[str]) -> int:
 
     def report(spec, block):
         done[0] += 1
-        print(f"[{done[0]}/{len(specs)}] {spec.name} ({block[0]['dims']} dims, {block[0]['seconds']:.0f} s): "
-              + ", ".join(f"{r['target']} {r['score']:.2f}" for r in block), flush=True)
+        print(
+            f"[{done[0]}/{len(specs)}] {spec.name} ({block[0]['dims']} dims, {block[0]['seconds']:.0f} s): "
+            + ", ".join(f"{r['target']} {r['score']:.2f}" for r in block),
+            flush=True,
+        )
 
     rows = run_probes(data, specs, seed=args.seed, on_feature=report)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -225,26 +236,50 @@ def main(argv: list[str]) -> int:
             writer.writerow({k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in r.items()})
     command = "recipes/probe.py " + " ".join(shlex.quote(a) for a in argv)
     frames = data.tokens.shape[0] * data.tokens.shape[1]
-    header = (f"Probes on {args.env} {options}: {frames:,} steps ({data.num_episodes} episodes, {args.envs} envs x "
-              f"{args.steps} steps), behaviour policy {args.policy}, seed {args.seed}. Test scores on 20% of the "
-              "episodes with 95% bootstrap intervals over them; R² for continuous targets (ridge), accuracy for "
-              f"discrete ones (logistic); const.: one class in the training episodes.\n\n`{command}`")
+    header = (
+        f"Probes on {args.env} {options}: {frames:,} steps ({data.num_episodes} episodes, {args.envs} envs x "
+        f"{args.steps} steps), behaviour policy {args.policy}, seed {args.seed}. Test scores on 20% of the "
+        "episodes with 95% bootstrap intervals over them; R² for continuous targets (ridge), accuracy for "
+        f"discrete ones (logistic); const.: one class in the training episodes.\n\n`{command}`"
+    )
     table = write_table(rows, args.out / "table.md", header)
     has_map = not args.no_grid and write_heatmap(
-        rows, args.out / "heatmap.png", f"{args.env}: probe score of h_t (MiniLM) by beta and layer, "
-        f"{frames:,} steps, behaviour {pathlib.Path(args.policy).name}", num_layers=layers)
+        rows,
+        args.out / "heatmap.png",
+        f"{args.env}: probe score of h_t (MiniLM) by beta and layer, "
+        f"{frames:,} steps, behaviour {pathlib.Path(args.policy).name}",
+        num_layers=layers,
+    )
     total_s = time.perf_counter() - t0
-    (args.out / "probe.json").write_text(json.dumps({
-        "command": command, "env": args.env, "env_options": options, "envs": args.envs, "steps": args.steps,
-        "frames": frames, "episodes": data.num_episodes, "mean_episode_length": float(lengths.mean()),
-        "policy": args.policy, "lm": args.lm, "seed": args.seed, "threads": torch.get_num_threads(),
-        "targets": [{"name": t.name, "kind": t.kind, "classes": t.classes} for t in data.targets],
-        "collect_seconds": collect_s, "total_seconds": total_s,
-    }, indent=2) + "\n")
+    (args.out / "probe.json").write_text(
+        json.dumps(
+            {
+                "command": command,
+                "env": args.env,
+                "env_options": options,
+                "envs": args.envs,
+                "steps": args.steps,
+                "frames": frames,
+                "episodes": data.num_episodes,
+                "mean_episode_length": float(lengths.mean()),
+                "policy": args.policy,
+                "lm": args.lm,
+                "seed": args.seed,
+                "threads": torch.get_num_threads(),
+                "targets": [{"name": t.name, "kind": t.kind, "classes": t.classes} for t in data.targets],
+                "collect_seconds": collect_s,
+                "total_seconds": total_s,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     print()
     print(table)
-    print(f"wrote {args.out}/probes.csv, table.md{', heatmap.png' if has_map else ''}, probe.json "
-          f"in {total_s / 60:.1f} min")
+    print(
+        f"wrote {args.out}/probes.csv, table.md{', heatmap.png' if has_map else ''}, probe.json "
+        f"in {total_s / 60:.1f} min"
+    )
     return 0
 
 

@@ -1,6 +1,6 @@
 """Reproduce the paper's experiments and write docs/results/REPORT.md: one command.
 
-    .venv/bin/python recipes/reproduce.py --budget cpu --dry-run          # the plan: runs, frames, hours; what is done and left
+    .venv/bin/python recipes/reproduce.py --budget cpu --dry-run          # the plan: runs, hours; done and left
     .venv/bin/python recipes/reproduce.py --budget cpu --jobs 2           # run (resumable) and report
     .venv/bin/python recipes/reproduce.py --budget cpu --report-only      # REPORT.md from the runs there
     .venv/bin/python recipes/reproduce.py --budget smoke --root /tmp/r --out /tmp/r/results   # CI: ~minutes
@@ -17,6 +17,7 @@ chosen them. A run finished in the run directories, or committed under the outpu
 an earlier report, is skipped, and a stopped one resumes. Each experiment's table and
 figure are written, then a verdict per claim of the paper into REPORT.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,11 +32,15 @@ from elsllm_rl.experiments.specs import BUDGETS, PAPER_CLAIMS
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--budget", choices=BUDGETS, required=True)
-    parser.add_argument("--only", default=",".join(PAPER_CLAIMS),
-                        help="comma-separated: fig5, fig6, fig7, fig8, table1, table2 (and fig6rgb, opt in)")
+    parser.add_argument(
+        "--only",
+        default=",".join(PAPER_CLAIMS),
+        help="comma-separated: fig5, fig6, fig7, fig8, table1, table2 (and fig6rgb, opt in)",
+    )
     parser.add_argument("--root", default=None, help="run directories (default runs/reproduce_BUDGET)")
-    parser.add_argument("--out", default=None,
-                        help="results and REPORT.md (default docs/results/reproduce_BUDGET, smoke: ROOT/results)")
+    parser.add_argument(
+        "--out", default=None, help="results and REPORT.md (default docs/results/reproduce_BUDGET, smoke: ROOT/results)"
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=None, help="Table 2's sampled episodes (default 100; smoke 4)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan and the estimated hours, run nothing")
@@ -54,8 +59,7 @@ def main(argv: list[str]) -> int:
     print("\n".join(lines), flush=True)
     if args.dry_run:
         return 0
-    return reproduce(args.budget, only, args.root, args.out, args.jobs, args.overrides, args.report_only,
-                     args.episodes)
+    return reproduce(args.budget, only, args.root, args.out, args.jobs, args.overrides, args.report_only, args.episodes)
 
 
 if __name__ == "__main__":

@@ -10,11 +10,11 @@ import pathlib
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from elsllm_rl.envs import has_procgen, make_env  # noqa: E402
-from elsllm_rl.envs.random_maze import RandomMazeEnv  # noqa: E402
+from elsllm_rl.envs import has_procgen, make_env
+from elsllm_rl.envs.random_maze import RandomMazeEnv
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "docs" / "img"
 
@@ -40,11 +40,17 @@ def main() -> None:
     td = make_env("DoorKey-5x5", seed=1).reset()
     _save(td["observation"].numpy(), "minigrid_rgb_obs.png", "DoorKey-5x5 RGB partial view (56x56)")
     td = make_env("DoorKey-5x5", seed=1, obs_mode="symbolic").reset()
-    _save(td["observation"][..., 0].numpy().T, "minigrid_symbolic_obs.png", "DoorKey-5x5 symbolic grid (object channel)")
+    _save(
+        td["observation"][..., 0].numpy().T, "minigrid_symbolic_obs.png", "DoorKey-5x5 symbolic grid (object channel)"
+    )
     if has_procgen():
         for game in ("maze", "miner", "caveflyer", "dodgeball"):
             td = make_env(f"procgen:{game}", seed=0).reset()
-            _save(td["observation"][0].permute(1, 2, 0).numpy(), f"procgen_{game}_obs.png", f"procgen:{game} (memory mode)")
+            _save(
+                td["observation"][0].permute(1, 2, 0).numpy(),
+                f"procgen_{game}_obs.png",
+                f"procgen:{game} (memory mode)",
+            )
 
 
 if __name__ == "__main__":

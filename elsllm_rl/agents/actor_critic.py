@@ -12,7 +12,15 @@ from torchrl.modules import ActorValueOperator, LSTMModule, ProbabilisticActor, 
 from elsllm_rl.agents.base import PPOHooks
 from elsllm_rl.modules.encoders import ObservationEncoder
 
-__all__ = ["ActorCritic", "Concat", "FeatureNet", "actor_head", "build_actor_critic", "critic_head", "observation_bounds"]
+__all__ = [
+    "ActorCritic",
+    "Concat",
+    "FeatureNet",
+    "actor_head",
+    "build_actor_critic",
+    "critic_head",
+    "observation_bounds",
+]
 
 
 class FeatureNet(nn.Module):
@@ -45,7 +53,9 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
 def actor_head(in_features: int, num_actions: int, hidden: int = 128) -> nn.Module:
     """HELM's actor: Linear, LayerNorm, ReLU, Linear to the logits (small final init)."""
     return nn.Sequential(
-        _orthogonal(nn.Linear(in_features, hidden), 2**0.5), nn.LayerNorm(hidden), nn.ReLU(),
+        _orthogonal(nn.Linear(in_features, hidden), 2**0.5),
+        nn.LayerNorm(hidden),
+        nn.ReLU(),
         _orthogonal(nn.Linear(hidden, num_actions), 0.01),
     )
 

@@ -68,7 +68,10 @@ class DTQNLoss(LossModule):
         q_taken = q.gather(-1, action.unsqueeze(-1)).squeeze(-1)
         nxt = tensordict.get("next")
         following = TensorDict({obs_key: nxt.get(obs_key), keys.mask: mask}, batch_size=tensordict.batch_size)
-        with torch.no_grad(), self.target_value_network_params.to_module(self.value_network, preserve_module_state=False):
+        with (
+            torch.no_grad(),
+            self.target_value_network_params.to_module(self.value_network, preserve_module_state=False),
+        ):
             q_next_all = self.value_network(following.clone(False)).get(keys.action_value)
         if self.double:
             with torch.no_grad(), self.value_network_params.to_module(self.value_network, preserve_module_state=False):

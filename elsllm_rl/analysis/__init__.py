@@ -7,5 +7,13 @@ from elsllm_rl.analysis.run_cost import training_seconds
 from elsllm_rl.analysis.sample_efficiency import frames_to_return, return_auc
 from elsllm_rl.analysis.statistics import bootstrap_ci, bootstrap_difference
 
-__all__ = ["bootstrap_ci", "bootstrap_difference", "frames_to_return", "iqm", "probability_of_improvement", "return_auc",
-           "stratified_bootstrap_ci", "training_seconds"]
+__all__ = [
+    "bootstrap_ci",
+    "bootstrap_difference",
+    "frames_to_return",
+    "iqm",
+    "probability_of_improvement",
+    "return_auc",
+    "stratified_bootstrap_ci",
+    "training_seconds",
+]

@@ -8,6 +8,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from elsllm_rl.analysis.statistics import bootstrap_ci
 from elsllm_rl.run.curves import (
     AGENT_NAMES,
     _frames_formatter,
@@ -16,19 +17,32 @@ from elsllm_rl.run.curves import (
     save_figure,
     smoothed_curve,
 )
-from elsllm_rl.analysis.statistics import bootstrap_ci
 
-__all__ = ["AGENT_NAMES", "TASK_ABBREVIATIONS", "agent_name", "metric_curve", "plot_metric_panels", "plot_sweep", "plot_task_grid"]
+__all__ = [
+    "AGENT_NAMES",
+    "TASK_ABBREVIATIONS",
+    "agent_name",
+    "metric_curve",
+    "plot_metric_panels",
+    "plot_sweep",
+    "plot_task_grid",
+]
 
 #: the seed's task abbreviations (Figure 6)
 TASK_ABBREVIATIONS = {
-    "DoorKey-5x5": "DK5", "DoorKey-6x6": "DK6", "Dynamic-Obstacles-Random-6x6": "DOR", "FourRooms": "FR",
-    "KeyCorridorS3R1": "KC", "RedBlueDoors-6x6": "RBD", "Unlock": "Unlock",
+    "DoorKey-5x5": "DK5",
+    "DoorKey-6x6": "DK6",
+    "Dynamic-Obstacles-Random-6x6": "DOR",
+    "FourRooms": "FR",
+    "KeyCorridorS3R1": "KC",
+    "RedBlueDoors-6x6": "RBD",
+    "Unlock": "Unlock",
 }
 
 
-def metric_curve(run_dir: str | pathlib.Path, grid: np.ndarray, key: str = "episode_return",
-                 smooth: int = 5) -> np.ndarray:
+def metric_curve(
+    run_dir: str | pathlib.Path, grid: np.ndarray, key: str = "episode_return", smooth: int = 5
+) -> np.ndarray:
     """A run's metrics column (the episode return by default) on a frame ``grid``
     (:func:`~elsllm_rl.run.curves.smoothed_curve`; NaN where the run never finished
     an episode)."""
@@ -41,8 +55,14 @@ def _final(run_dir: pathlib.Path, key: str = "final_return") -> float:
     return float("nan") if value is None else float(value)
 
 
-def _curves(ax, dirs: Sequence[str | pathlib.Path], key: str, colour: str, label: str,
-            transform: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+def _curves(
+    ax,
+    dirs: Sequence[str | pathlib.Path],
+    key: str,
+    colour: str,
+    label: str,
+    transform: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> None:
     """The mean over seeds of a metrics column and its 95% bootstrap band, on ``ax``."""
     end = min(read_metrics(d)["frames"].max() for d in dirs)
     grid = np.linspace(0, end, 150)
@@ -78,8 +98,9 @@ def _bars(ax, finals: Mapping[str, Sequence[float]], colours: Mapping[str, str],
 
 
 def _epoch_axis(ax, frames_per_iteration: int) -> None:
-    sec = ax.secondary_xaxis("top", functions=(lambda f, p=frames_per_iteration: f / p,
-                                                lambda e, p=frames_per_iteration: e * p))
+    sec = ax.secondary_xaxis(
+        "top", functions=(lambda f, p=frames_per_iteration: f / p, lambda e, p=frames_per_iteration: e * p)
+    )
     sec.set_xlabel("PPO epochs", fontsize=7)
     sec.tick_params(labelsize=6)
 
@@ -100,8 +121,14 @@ def _finish(fig, axes, agents: Sequence[str], title: str | None, out: str | path
     """One legend for every panel (:func:`_legend_entries`), the title, the PNG."""
     entries = _legend_entries(axes, agents)
     if entries:
-        fig.legend(list(entries.values()), list(entries), loc="upper center",
-                   ncol=len(entries), fontsize=8, bbox_to_anchor=(0.5, 1.0))
+        fig.legend(
+            list(entries.values()),
+            list(entries),
+            loc="upper center",
+            ncol=len(entries),
+            fontsize=8,
+            bbox_to_anchor=(0.5, 1.0),
+        )
     if title:  # wrapped to the figure's width (about 16 characters an inch at this size)
         width = fig.get_size_inches()[0]
         fig.suptitle(textwrap.fill(title, width=max(20, int(width * 16))), fontsize=9, y=0.95)
@@ -147,8 +174,9 @@ def plot_task_grid(
     """
     unknown = sorted(set(floors or {}) - set(runs))
     if unknown:
-        raise ValueError(f"floors for task(s) with no runs: {', '.join(unknown)}; tasks with runs: "
-                         f"{', '.join(runs) or 'none'}")
+        raise ValueError(
+            f"floors for task(s) with no runs: {', '.join(unknown)}; tasks with runs: {', '.join(runs) or 'none'}"
+        )
     import matplotlib
 
     matplotlib.use("Agg")
@@ -181,9 +209,11 @@ def plot_task_grid(
 
 
 #: the metrics of the seed's Figure 5: (metrics.csv column, summary.json key, axis label)
-FIGURE5_METRICS = (("episode_return", "final_return", "episode reward"),
-                   ("episode_length", "final_episode_length", "episode length"),
-                   ("success_rate", "final_success_rate", "success rate"))
+FIGURE5_METRICS = (
+    ("episode_return", "final_return", "episode reward"),
+    ("episode_length", "final_episode_length", "episode length"),
+    ("success_rate", "final_success_rate", "success rate"),
+)
 
 
 def plot_metric_panels(
@@ -271,8 +301,9 @@ def plot_sweep(rows: Sequence[Mapping], out: str | pathlib.Path, title: str | No
         x, labels, pos = [], [], 0.0
         for ai, agent in enumerate(agents):
             for config in configs[agent]:
-                aucs = [float(r["auc"]) for r in rows if r["task"] == task and r["agent"] == agent
-                        and r["config"] == config]
+                aucs = [
+                    float(r["auc"]) for r in rows if r["task"] == task and r["agent"] == agent and r["config"] == config
+                ]
                 if aucs:
                     ax.bar(pos, np.mean(aucs), color=f"C{ai}", width=0.8)
                     ax.plot([pos] * len(aucs), aucs, "k.", ms=4)

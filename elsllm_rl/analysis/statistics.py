@@ -54,12 +54,14 @@ def bootstrap_difference(
 
 
 def pool_value_errors(runs: list[dict], seed: int = 0, samples: int = 2000) -> dict:
-    """One MSE over the states of several runs' :func:`~elsllm_rl.evaluation.value_error.value_errors` (seeds of one agent),
+    """One MSE over the states of several runs'
+    :func:`~elsllm_rl.evaluation.value_error.value_errors` (seeds of one agent),
     with a 95% bootstrap interval stratified by run: each resample draws every run's
     episodes from that run's own, so each seed keeps its weight.
 
     Args:
-        runs: :func:`~elsllm_rl.evaluation.value_error.value_errors` results, each with ``episode_mse`` and ``episode_length``.
+        runs: :func:`~elsllm_rl.evaluation.value_error.value_errors` results, each with
+            ``episode_mse`` and ``episode_length``.
         seed: the bootstrap's seed.
         samples: bootstrap resamples.
 
@@ -91,5 +93,11 @@ def pool_value_errors(runs: list[dict], seed: int = 0, samples: int = 2000) -> d
         sq_all += float(sq.sum())
         len_all += float(ln.sum())
     low, high = np.quantile(sq_total / len_total, [0.025, 0.975])
-    return {"mse": sq_all / len_all, "low": float(low), "high": float(high), "states": int(len_all),
-            "episodes": sum(len(r["episode_mse"]) for r in runs), "runs": len(runs)}
+    return {
+        "mse": sq_all / len_all,
+        "low": float(low),
+        "high": float(high),
+        "states": int(len_all),
+        "episodes": sum(len(r["episode_mse"]) for r in runs),
+        "runs": len(runs),
+    }

@@ -13,11 +13,11 @@ if RANDOM_MAZE_ID not in gym.registry:
     gym.register(RANDOM_MAZE_ID, entry_point="elsllm_rl.envs.random_maze:RandomMazeEnv")
 
 __all__ = [
-    "EnvInfo",
-    "GymnasiumBatchEnv",
     "MINIGRID_TASKS",
     "PROCGEN_TASKS",
     "RANDOM_MAZE_ID",
+    "EnvInfo",
+    "GymnasiumBatchEnv",
     "RandomMazeEnv",
     "generate_maze",
     "has_procgen",

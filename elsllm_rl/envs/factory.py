@@ -19,7 +19,7 @@ from elsllm_rl.envs.random_maze import RandomMazeEnv
 from elsllm_rl.transforms.episode_statistics import EpisodeStatistics
 from elsllm_rl.transforms.token import ActionObservationToken
 
-__all__ = ["EnvInfo", "check_env_options", "make_env", "resolve_env_id", "list_env_ids", "RANDOM_MAZE_ID"]
+__all__ = ["RANDOM_MAZE_ID", "EnvInfo", "check_env_options", "list_env_ids", "make_env", "resolve_env_id"]
 
 RANDOM_MAZE_ID = "elsllm/RandomMaze-v0"
 _RANDOM_MAZE_ALIASES = ("RandomMaze", "RandomMaze-v0", RANDOM_MAZE_ID)
@@ -203,7 +203,9 @@ def make_env(env_id: str, num_envs: int = 1, seed: int = 0, **options) -> EnvBas
 
     if info.family == "procgen":
         if parallel:
-            raise ValueError("parallel=True is not supported for Procgen: procgen already steps its envs in C++ threads")
+            raise ValueError(
+                "parallel=True is not supported for Procgen: procgen already steps its envs in C++ threads"
+            )
         if not has_procgen():
             raise ImportError(
                 f"{env_id!r} is a Procgen task and needs the procgen extra: "
@@ -217,12 +219,12 @@ def make_env(env_id: str, num_envs: int = 1, seed: int = 0, **options) -> EnvBas
         env = ParallelEnv(
             num_envs,
             functools.partial(_make_single, fn, low, high, token, episode_statistics),
-            mp_start_method="fork" if torch.multiprocessing.get_start_method(allow_none=True) in (None, "fork") else None,
+            mp_start_method="fork"
+            if torch.multiprocessing.get_start_method(allow_none=True) in (None, "fork")
+            else None,
         )
     else:
-        base = GymnasiumBatchEnv(
-            [fn] * num_envs, batched=num_envs > 1, observation_low=low, observation_high=high
-        )
+        base = GymnasiumBatchEnv([fn] * num_envs, batched=num_envs > 1, observation_low=low, observation_high=high)
         env = _add_transforms(base, token, episode_statistics)
     env.set_seed(seed)
     return env

@@ -5,8 +5,8 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = [
-    "MINIGRID_TASKS",
     "MINIGRID_OBS_MODES",
+    "MINIGRID_TASKS",
     "MiniGridSuccessInfo",
     "make_minigrid",
     "minigrid_observation_range",

@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import Categorical
 
-__all__ = ["PROCGEN_TASKS", "procgen_env_class", "has_procgen", "make_procgen"]
+__all__ = ["PROCGEN_TASKS", "has_procgen", "make_procgen", "procgen_env_class"]
 
 #: the four Procgen games of the paper
 PROCGEN_TASKS = ("maze", "miner", "caveflyer", "dodgeball")
@@ -20,7 +20,7 @@ def has_procgen() -> bool:
     return importlib.util.find_spec("procgen") is not None and importlib.util.find_spec("gym3") is not None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def procgen_env_class() -> type:
     """TorchRL's ProcgenEnv with per-env resets and a ``success`` flag (see :func:`make_procgen`).
 

@@ -11,7 +11,7 @@ from collections import deque
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["RandomMazeEnv", "generate_maze", "WALL_RGB", "FREE_RGB", "AGENT_RGB", "GOAL_RGB"]
+__all__ = ["AGENT_RGB", "FREE_RGB", "GOAL_RGB", "WALL_RGB", "RandomMazeEnv", "generate_maze"]
 
 #: mazelab's colours
 WALL_RGB = (160, 160, 160)

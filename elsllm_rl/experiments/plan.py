@@ -117,7 +117,9 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
 
     total_s = left_s = 0.0
     lines.append(f"reproduce --budget {budget}: {', '.join(only)}")
-    lines.append(f"{'experiment':<8} {'env':<30} {'agent':<20} {'seeds':>5} {'done':>4} {'frames/run':>12} {'CPU-h':>7}")
+    lines.append(
+        f"{'experiment':<8} {'env':<30} {'agent':<20} {'seeds':>5} {'done':>4} {'frames/run':>12} {'CPU-h':>7}"
+    )
     grouped: dict[tuple, list] = {}
     for exp, env, agent, seed, frames in plan(budget, only):
         grouped.setdefault((exp, env, agent, frames), []).append(seed)
@@ -131,18 +133,24 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
         lines.append(f"{exp:<8} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
-    lines.append(f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
-          f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median "
-          f"RandomMaze/symbolic ratio where none of its runs is committed; MiniGrid's "
-          f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
-          f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
-          f"--jobs {jobs}")
+    lines.append(
+        f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
+        f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median "
+        f"RandomMaze/symbolic ratio where none of its runs is committed; MiniGrid's "
+        f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
+        f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
+        f"--jobs {jobs}"
+    )
     if runs_left:
-        lines.append(f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
-              f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}")
+        lines.append(
+            f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
+            f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}"
+        )
     else:
-        lines.append("left: nothing; every run of the plan is finished (in runs/ or committed); "
-                     "--report-only rewrites the reports")
+        lines.append(
+            "left: nothing; every run of the plan is finished (in runs/ or committed); "
+            "--report-only rewrites the reports"
+        )
     return lines, left_s / 3600
 
 

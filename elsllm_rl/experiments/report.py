@@ -272,33 +272,64 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
                  "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
         # the seed's Figure 8 is curves: how early each variant learns, beside the verdict's final return
-        rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ["elsllm_train_input", "elsllm_train_llm"])
-        lines += [("The area under the return curve (the frame-weighted mean return over each run, which rewards "
-                   "learning early; not part of the verdict above), by the same rule:"), "", *rows, ""]
+        ablations = ["elsllm_train_input", "elsllm_train_llm"]
+        rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ablations)
+        lines += [
+            (
+                "The area under the return curve (the frame-weighted mean return over each run, which rewards "
+                "learning early; not part of the verdict above), by the same rule:"
+            ),
+            "",
+            *rows,
+            "",
+        ]
     if "fig6rgb" in claims:
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]
         finals, symbolic = section("fig6rgb"), section("fig6")
         rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines)
         rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines)
-        lines += ["### The RGB partial view (not a claim of the seed: its own observation, issue 14)", "",
-                  "ELSLLM against PPO and HELM on the 56x56 RGB view, where the CNN's encoding is weaker:", "",
-                  *rows, "", "The same comparisons on the symbolic view (Figure 6's runs):", "", *rows_symbolic, "",
-                  ("Each agent's final return on the two views (mean over seeds), and the RGB view against the "
-                   "symbolic one (higher or lower when the interval of the difference excludes 0 and it is at "
-                   f"least {PRACTICAL_MARGIN}):"), "", *_view_rows(finals, symbolic, rgb_envs, rgb_agents), ""]
+        lines += [
+            "### The RGB partial view (not a claim of the seed: its own observation, issue 14)",
+            "",
+            "ELSLLM against PPO and HELM on the 56x56 RGB view, where the CNN's encoding is weaker:",
+            "",
+            *rows,
+            "",
+            "The same comparisons on the symbolic view (Figure 6's runs):",
+            "",
+            *rows_symbolic,
+            "",
+            (
+                "Each agent's final return on the two views (mean over seeds), and the RGB view against the "
+                "symbolic one (higher or lower when the interval of the difference excludes 0 and it is at "
+                f"least {PRACTICAL_MARGIN}):"
+            ),
+            "",
+            *_view_rows(finals, symbolic, rgb_envs, rgb_agents),
+            "",
+        ]
     if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}
-        rows = ["| agent | value MSE here [95% CI] | seeds (MSE each) | states | the seed's MSE | here against the seed |",
-                "| --- | --- | --- | --- | --- | --- |"]
+        rows = [
+            "| agent | value MSE here [95% CI] | seeds (MSE each) | states | the seed's MSE | here against the seed |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
         for a in TABLE2_AGENTS:
             r = table.get(a)
             each = ", ".join(f"s{s} {m:.4f}" for s, m in (r or {}).get("per_seed", {}).items())
-            rows.append(f"| {a} | " + (f"{r['mse']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {each} | {r['states']}"
-                                       if r else "not run | - | -") + f" | {PAPER_TABLE2[a]} | "
-                        + (against_paper(r["mse"], r["low"], r["high"], PAPER_TABLE2[a], lower_is_better=True)
-                           if r else "-") + " |")
+            rows.append(
+                f"| {a} | "
+                + (
+                    f"{r['mse']:.4f} [{r['low']:.4f}, {r['high']:.4f}] | {each} | {r['states']}"
+                    if r
+                    else "not run | - | -"
+                )
+                + f" | {PAPER_TABLE2[a]} | "
+                + (against_paper(r["mse"], r["low"], r["high"], PAPER_TABLE2[a], lower_is_better=True) if r else "-")
+                + " |"
+            )
         order_here = sorted(table, key=lambda a: table[a]["mse"])
         order_seed = sorted(PAPER_TABLE2, key=PAPER_TABLE2.get)
         lines += _verdict_lines(
@@ -306,8 +337,12 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "ELSLLM's estimated V-values are the most accurate (MSE: ELSLLM 0.0004 < HELM 0.0098 < PPO 0.0207 < "
             "LSTM-PPO 0.1686).",
             lowest_first({a: r["mse"] for a, r in table.items()}, TABLE2_AGENTS, "elsllm"),
-            [*rows, "", (f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; the seed's: "
-                         f"{', '.join(order_seed)}.")])
+            [
+                *rows,
+                "",
+                (f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; the seed's: {', '.join(order_seed)}."),
+            ],
+        )
     # whole or not at all: two reproduce commands (fig7 and fig8 in two shells) may write it at once
     partial = path.with_name(f".{path.name}.{os.getpid()}")
     partial.write_text("\n".join(lines) + "\n")

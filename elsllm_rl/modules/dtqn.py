@@ -10,7 +10,7 @@ from torch import nn
 
 from elsllm_rl.modules.encoders import ObservationEncoder
 
-__all__ = ["DTQNetwork", "DTQNContextActor", "DTQNSequenceQ"]
+__all__ = ["DTQNContextActor", "DTQNSequenceQ", "DTQNetwork"]
 
 
 class _GRUGate(nn.Module):
@@ -111,7 +111,7 @@ class DTQNetwork(nn.Module):
     def forward(self, obs: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """``obs``: ``(B, T, *obs_shape)``, real steps first; ``mask``: ``(B, T)`` real steps.
         Returns ``(B, T, num_actions)``; padded positions hold values that must be ignored."""
-        b, t = obs.shape[:2]
+        t = obs.shape[1]
         if t > self.context:
             raise ValueError(f"DTQN context is {self.context} positions, got sequences of {t}")
         x = self.embed(obs) + self.position.weight[:t]

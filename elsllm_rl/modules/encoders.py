@@ -1,10 +1,12 @@
 """Trainable perceptual encoders of the current observation."""
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 
-__all__ = ["ObservationEncoder", "ImpalaCNN", "VisionTransformer", "encoder_kind_for"]
+__all__ = ["ImpalaCNN", "ObservationEncoder", "VisionTransformer", "encoder_kind_for"]
 
 _KINDS = ("minigrid_symbolic", "grid_rgb", "minigrid_rgb", "impala", "vit")
 
@@ -161,8 +163,7 @@ class ObservationEncoder(nn.Module):
         if self.channels_last:
             x = x.permute(0, 3, 1, 2)
         elif self.nhwc_input:
-            try:
+            # inside torch.vmap (GAE's batched value pass), which has no NHWC, it stays NCHW
+            with contextlib.suppress(RuntimeError):
                 x = x.contiguous(memory_format=torch.channels_last)
-            except RuntimeError:  # inside torch.vmap (GAE's batched value pass), which has no NHWC: stay NCHW
-                pass
         return self.head(self.trunk(x)).reshape(*lead, self.features)

@@ -101,4 +101,6 @@ class JohnsonLindenstraussProjection(TensorDictModuleBase):
         return tensordict
 
     def extra_repr(self) -> str:
-        return f"in_features={self.in_features}, out_features={self.out_features}, scale={self.scale!r}, seed={self.seed}"
+        return (
+            f"in_features={self.in_features}, out_features={self.out_features}, scale={self.scale!r}, seed={self.seed}"
+        )

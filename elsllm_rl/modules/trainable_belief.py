@@ -69,7 +69,6 @@ class TrainableBelief(TensorDictModuleBase):
         steps before them ``(N, P, d_in)`` (``None`` when the slices begin the run)."""
         if prefix is not None and prefix.shape[1] == 0:
             prefix = None
-        n, t, _ = tokens.shape
         seq = tokens if prefix is None else torch.cat([prefix, tokens], 1)
         e = self.input_map(seq)
         p = 0 if prefix is None else prefix.shape[1]

@@ -46,8 +46,8 @@ def episode_split(episode: torch.Tensor, seed: int = 0, fractions=(0.6, 0.2, 0.2
     """
     ids = torch.unique(episode)
     order = ids[torch.randperm(len(ids), generator=torch.Generator().manual_seed(seed))]
-    n_train = max(1, int(round(fractions[0] * len(ids))))
-    n_val = max(1, int(round(fractions[1] * len(ids))))
+    n_train = max(1, round(fractions[0] * len(ids)))
+    n_val = max(1, round(fractions[1] * len(ids)))
     part_of = torch.full((int(ids.max()) + 1,), 2, dtype=torch.long)
     part_of[order[:n_train]] = 0
     part_of[order[n_train : n_train + n_val]] = 1

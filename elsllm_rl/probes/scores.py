@@ -7,13 +7,13 @@ from collections.abc import Callable, Sequence
 
 import torch
 
+from elsllm_rl.probes.data import ProbeData
+from elsllm_rl.probes.features import FeatureSpec, compute_features
 from elsllm_rl.probes.linear import (
     episode_split,
     probe_continuous,
     probe_discrete,
 )
-from elsllm_rl.probes.data import ProbeData
-from elsllm_rl.probes.features import FeatureSpec, compute_features
 
 __all__ = ["run_probes"]
 

@@ -8,6 +8,7 @@ today's YAML files can change or block an old run.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib.resources
 import pathlib
 from collections.abc import Sequence
@@ -17,8 +18,18 @@ import yaml
 from elsllm_rl.envs.factory import check_env_options, resolve_env_id
 
 __all__ = [
-    "CONFIG_FILES", "ConfigMismatchError", "RUN_ONLY_KEYS", "SETTINGS", "config_dir", "config_fingerprint", "default_config",
-    "load_config", "normalise_legacy", "read_yaml", "resume_config", "tuned_settings",
+    "CONFIG_FILES",
+    "RUN_ONLY_KEYS",
+    "SETTINGS",
+    "ConfigMismatchError",
+    "config_dir",
+    "config_fingerprint",
+    "default_config",
+    "load_config",
+    "normalise_legacy",
+    "read_yaml",
+    "resume_config",
+    "tuned_settings",
 ]
 
 class ConfigMismatchError(ValueError):
@@ -111,10 +122,8 @@ def _parse_value(key: str, text: str, default):
             )
     # numbers YAML reads as strings (1e6) or as floats (5.0e5) where an integer is wanted
     if isinstance(default, (int, float)) and not isinstance(default, bool) and isinstance(value, str):
-        try:
+        with contextlib.suppress(ValueError):
             value = float(value)
-        except ValueError:
-            pass
     if isinstance(default, int) and not isinstance(default, bool) and isinstance(value, float) and value.is_integer():
         value = int(value)
     return value

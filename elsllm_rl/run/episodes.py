@@ -47,7 +47,7 @@ class EpisodeLog:
         if not keep:
             nan = float("nan")
             return {"final_return": nan, "final_episode_length": nan, "final_success_rate": nan, "final_episodes": 0}
-        mean = lambda xs: float(sum(xs[i] for i in keep) / len(keep))  # noqa: E731
+        mean = lambda xs: float(sum(xs[i] for i in keep) / len(keep))
         return {
             "final_return": mean(self.returns),
             "final_episode_length": mean(self.lengths),

@@ -22,9 +22,9 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
 from torchrl.envs import EnvBase
 
+from elsllm_rl.agents import make_worker_env
 from elsllm_rl.device import collector_devices
 from elsllm_rl.training.threads import available_cores
-from elsllm_rl.agents import make_worker_env
 
 __all__ = ["COLLECTORS", "make_collector", "ray_available", "worker_failure"]
 
@@ -155,7 +155,8 @@ def worker_failure(err: BaseException) -> str | None:
         return f"a Ray collector worker died: {str(err).splitlines()[0] if str(err) else type(err).__name__}"
     if isinstance(err, ray.exceptions.RayTaskError):
         cause = err.cause if getattr(err, "cause", None) is not None else err
-        return f"a Ray collector worker failed: {type(cause).__name__}: {str(cause).splitlines()[-1] if str(cause) else ''}"
+        last = str(cause).splitlines()[-1] if str(cause) else ""
+        return f"a Ray collector worker failed: {type(cause).__name__}: {last}"
     if isinstance(err, ray.exceptions.RayError):
         return f"Ray failed: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
     return None

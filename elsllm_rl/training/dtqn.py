@@ -159,7 +159,8 @@ def train_dtqn(cfg: dict) -> dict:
     agent = get_agent(cfg["agent"]).build(env, SimpleNamespace(**cfg))
     loss_module = agent.loss
     target_updater = HardUpdate(loss_module, value_network_update_interval=interval)
-    optimizer = torch.optim.Adam(agent.trainable_parameters(), lr=cfg["dtqn_lr"])
+    params = agent.trainable_parameters()
+    optimizer = torch.optim.Adam(params, lr=cfg["dtqn_lr"])
     episodes = EpisodeLog()
     if state is not None:
         agent.load_state_dict(state)
@@ -213,7 +214,7 @@ def train_dtqn(cfg: dict) -> dict:
                     out = loss_module(sample_slices(buffer).to(device))
                     optimizer.zero_grad(set_to_none=True)
                     out["loss"].backward()
-                    torch.nn.utils.clip_grad_norm_(loss_module.value_network_params.values(True, True), cfg["dtqn_grad_clip"])
+                    torch.nn.utils.clip_grad_norm_(params, cfg["dtqn_grad_clip"])
                     optimizer.step()
                     target_updater.step()
                     updates_done += 1
@@ -224,15 +225,19 @@ def train_dtqn(cfg: dict) -> dict:
             done_eps = finished_episodes(data)
             episodes.add(frames_done, done_eps)
             row = {
-                "iteration": iteration, "frames": frames_done, "fps": data.numel() / (collect_time + update_time),
+                "iteration": iteration,
+                "frames": frames_done,
+                "fps": data.numel() / (collect_time + update_time),
                 "episode_return": mean_or_nan(done_eps["episode_return"]),
                 "episode_length": mean_or_nan(done_eps["episode_length"]),
                 "success_rate": mean_or_nan(done_eps["episode_success"]),
                 "episodes": done_eps["episode_return"].numel(),
                 "loss_objective": sum(losses) / len(losses) if losses else math.nan,
                 "q_mean": sum(q_means) / len(q_means) if q_means else math.nan,
-                "lr": cfg["dtqn_lr"], "epsilon": float(agent.exploration.eps),
-                "time_collect": collect_time, "time_update": update_time,
+                "lr": cfg["dtqn_lr"],
+                "epsilon": float(agent.exploration.eps),
+                "time_collect": collect_time,
+                "time_update": update_time,
             }
             recorder.write(row, data.numel())
             if iteration % cfg["checkpoint_every"] == 0:
@@ -243,4 +248,3 @@ def train_dtqn(cfg: dict) -> dict:
         recorder.close()
         collector.shutdown()
     return run.finish(cfg, frames_done, episodes)
-

@@ -10,7 +10,7 @@ from torchrl.data import Categorical, Composite, OneHot, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.envs.transforms.utils import _get_reset
 
-__all__ = ["ActionObservationToken", "MissingKeyError", "OBS_SCALINGS"]
+__all__ = ["OBS_SCALINGS", "ActionObservationToken", "MissingKeyError"]
 
 #: the observation scalings ``ActionObservationToken(obs_scaling=...)`` accepts
 OBS_SCALINGS = ("auto", "bounds", "none")

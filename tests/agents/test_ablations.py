@@ -23,7 +23,9 @@ def _net(agent):
 @pytest.mark.parametrize("agent", ["elsllm_train_input", "elsllm_train_llm"])
 def test_learner_recompute_equals_collection(agent):
     cfg, env, net = _net(agent)
-    collector = Collector(env, net.policy, frames_per_batch=3 * 20, total_frames=3 * 40, auto_register_policy_transforms=False)
+    collector = Collector(
+        env, net.policy, frames_per_batch=3 * 20, total_frames=3 * 40, auto_register_policy_transforms=False
+    )
     batches = list(collector)
     collector.shutdown()
     assert (batches[0]["episode_length"] >= cfg["window"]).any(), "needs window re-encodes"
@@ -31,9 +33,11 @@ def test_learner_recompute_equals_collection(agent):
         first, nxt = net.hooks.beliefs(batches[0], None)
         torch.testing.assert_close(first, batches[0]["belief"], atol=1e-4, rtol=0)
         same = ~batches[0]["next", "done"][..., 0]
-        torch.testing.assert_close(nxt[:, :-1][same[:, :-1]], batches[0]["belief"][:, 1:][same[:, :-1]], atol=1e-4, rtol=0)
+        torch.testing.assert_close(
+            nxt[:, :-1][same[:, :-1]], batches[0]["belief"][:, 1:][same[:, :-1]], atol=1e-4, rtol=0
+        )
         torch.testing.assert_close(nxt[:, -1][same[:, -1]], batches[1]["belief"][:, 0][same[:, -1]], atol=1e-4, rtol=0)
-        prefix = batches[0]["token"][:, -(cfg["window"] - 1):]
+        prefix = batches[0]["token"][:, -(cfg["window"] - 1) :]
         second, _ = net.hooks.beliefs(batches[1], prefix)
         torch.testing.assert_close(second, batches[1]["belief"], atol=1e-4, rtol=0)
 
@@ -41,7 +45,9 @@ def test_learner_recompute_equals_collection(agent):
 @pytest.mark.parametrize("agent", ["elsllm_train_input", "elsllm_train_llm"])
 def test_gradients_reach_exactly_what_each_variant_trains(agent):
     cfg, env, net = _net(agent)
-    collector = Collector(env, net.policy, frames_per_batch=3 * 12, total_frames=3 * 12, auto_register_policy_transforms=False)
+    collector = Collector(
+        env, net.policy, frames_per_batch=3 * 12, total_frames=3 * 12, auto_register_policy_transforms=False
+    )
     data = next(iter(collector))
     collector.shutdown()
     root, _ = net.hooks.beliefs(data, None)

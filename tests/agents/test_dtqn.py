@@ -7,6 +7,7 @@ import torch
 from torchrl.objectives import HardUpdate
 
 from elsllm_rl.agents import dtqn
+from elsllm_rl.agents.dtqn_loss import DTQNLoss
 from elsllm_rl.envs import make_env
 from elsllm_rl.run import load_config
 from elsllm_rl.training import train
@@ -16,7 +17,6 @@ from elsllm_rl.training.dtqn import (
     planned_updates,
     sample_slices,
 )
-from elsllm_rl.agents.dtqn_loss import DTQNLoss
 
 SMALL = {"dtqn_context": 6, "dtqn_dim": 16, "dtqn_layers": 1, "dtqn_heads": 2, "dtqn_obs_embed": 2,
          "dtqn_gating": "residual", "dtqn_eps_start": 1.0, "dtqn_eps_end": 0.1, "dtqn_eps_fraction": 0.1,
@@ -72,7 +72,9 @@ def test_target_network_is_copied_every_interval():
     updater = HardUpdate(loss, value_network_update_interval=3)
     pairs = [
         (a, b)
-        for a, b in zip(loss.value_network_params.values(True, True), loss.target_value_network_params.values(True, True))
+        for a, b in zip(
+            loss.value_network_params.values(True, True), loss.target_value_network_params.values(True, True)
+        )
         if a.requires_grad
     ]
     with torch.no_grad():
@@ -89,7 +91,9 @@ def test_slices_never_cross_an_episode_start():
     env, agent, cfg = _env_and_agent(num_envs=4)
     from torchrl.collectors import Collector
 
-    collector = Collector(env, agent.policy, frames_per_batch=4 * 15, total_frames=4 * 15 * 3, auto_register_policy_transforms=False)
+    collector = Collector(
+        env, agent.policy, frames_per_batch=4 * 15, total_frames=4 * 15 * 3, auto_register_policy_transforms=False
+    )
     buffer = make_slice_buffer(10_000, cfg.dtqn_context, 64)
     for data in collector:
         flat = data.reshape(-1)
@@ -116,11 +120,24 @@ def test_slices_never_cross_an_episode_start():
 
 
 def test_dtqn_trains_and_writes_the_run_files(tmp_path):
-    cfg = load_config([
-        "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
-        "total_frames=96", "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4",
-        "dtqn_target_update_frames=40", f"run_dir={tmp_path / 'run'}", "progress=false",
-    ])
+    cfg = load_config(
+        [
+            "agent=dtqn",
+            "env=DoorKey-5x5",
+            "env_options={obs_mode: symbolic}",
+            "num_envs=2",
+            "rollout_len=8",
+            "total_frames=96",
+            "dtqn_prefill=32",
+            "dtqn_context=6",
+            "dtqn_dim=16",
+            "dtqn_heads=2",
+            "dtqn_batch=4",
+            "dtqn_target_update_frames=40",
+            f"run_dir={tmp_path / 'run'}",
+            "progress=false",
+        ]
+    )
     summary = train(cfg)
     assert summary["frames"] == 96
     rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
@@ -131,19 +148,52 @@ def test_dtqn_trains_and_writes_the_run_files(tmp_path):
     # the random prefill (32 frames, two 16-frame batches) does not advance epsilon
     assert [float(r["epsilon"]) for r in table if int(r["frames"]) <= 32] == [1.0, 1.0]
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["agent"] == "dtqn"
-    resumed = load_config([*[f"{k}" for k in [
-        "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
-        "dtqn_prefill=32", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4", "dtqn_target_update_frames=40",
-        "progress=false"]], "total_frames=128", f"resume={tmp_path / 'run'}"])
+    resumed = load_config(
+        [
+            *[
+                f"{k}"
+                for k in [
+                    "agent=dtqn",
+                    "env=DoorKey-5x5",
+                    "env_options={obs_mode: symbolic}",
+                    "num_envs=2",
+                    "rollout_len=8",
+                    "dtqn_prefill=32",
+                    "dtqn_context=6",
+                    "dtqn_dim=16",
+                    "dtqn_heads=2",
+                    "dtqn_batch=4",
+                    "dtqn_target_update_frames=40",
+                    "progress=false",
+                ]
+            ],
+            "total_frames=128",
+            f"resume={tmp_path / 'run'}",
+        ]
+    )
     assert train(resumed)["frames"] == 128
 
 
 def test_a_target_interval_the_run_never_reaches_is_warned(tmp_path, caplog):
-    cfg = load_config([
-        "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
-        "total_frames=32", "dtqn_prefill=16", "dtqn_context=4", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=2",
-        "dtqn_updates_per_step=0.25", "dtqn_target_update_frames=40", f"run_dir={tmp_path / 'run'}", "progress=false",
-    ])
+    cfg = load_config(
+        [
+            "agent=dtqn",
+            "env=DoorKey-5x5",
+            "env_options={obs_mode: symbolic}",
+            "num_envs=2",
+            "rollout_len=8",
+            "total_frames=32",
+            "dtqn_prefill=16",
+            "dtqn_context=4",
+            "dtqn_dim=16",
+            "dtqn_heads=2",
+            "dtqn_batch=2",
+            "dtqn_updates_per_step=0.25",
+            "dtqn_target_update_frames=40",
+            f"run_dir={tmp_path / 'run'}",
+            "progress=false",
+        ]
+    )
     assert planned_updates(cfg) == 4
     with caplog.at_level("WARNING", logger="elsllm_rl.training.dtqn"):
         train(cfg)
@@ -171,8 +221,10 @@ def test_double_q_targets_value_the_online_argmax_with_the_target_network():
     assert not torch.equal(online_next.argmax(-1), target_next.argmax(-1)), "the networks must disagree somewhere"
     reward = data["next", "reward"].reshape(mask.shape)
     alive = 1.0 - data["next", "terminated"].reshape(mask.shape).float()
-    for double, q_next in ((True, target_next.gather(-1, online_next.argmax(-1, keepdim=True)).squeeze(-1)),
-                           (False, target_next.max(-1).values)):
+    for double, q_next in (
+        (True, target_next.gather(-1, online_next.argmax(-1, keepdim=True)).squeeze(-1)),
+        (False, target_next.max(-1).values),
+    ):
         expected = ((q_taken - (reward + 0.9 * alive * q_next)) ** 2).mean()
         torch.testing.assert_close(losses[double](data.clone())["loss"].detach(), expected)
 
@@ -180,9 +232,21 @@ def test_double_q_targets_value_the_online_argmax_with_the_target_network():
 def test_the_replay_buffer_is_checkpointed_and_restored_with_fresh_trajectory_ids(tmp_path):
     from elsllm_rl.training.dtqn import load_replay, replay_state
 
-    keys = ["agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=8",
-            "dtqn_prefill=16", "dtqn_context=6", "dtqn_dim=16", "dtqn_heads=2", "dtqn_batch=4",
-            "dtqn_target_update_frames=40", "progress=false", "checkpoint_every=1"]
+    keys = [
+        "agent=dtqn",
+        "env=DoorKey-5x5",
+        "env_options={obs_mode: symbolic}",
+        "num_envs=2",
+        "rollout_len=8",
+        "dtqn_prefill=16",
+        "dtqn_context=6",
+        "dtqn_dim=16",
+        "dtqn_heads=2",
+        "dtqn_batch=4",
+        "dtqn_target_update_frames=40",
+        "progress=false",
+        "checkpoint_every=1",
+    ]
     train(load_config([*keys, "total_frames=48", f"run_dir={tmp_path / 'run'}"]))
     saved = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["replay"]
     assert saved["data"].shape == (48,) and saved["next_traj_id"] == 2  # 2 envs, no episode ended yet
@@ -206,7 +270,13 @@ def test_the_checkpoint_bench_runs_small_and_writes_nothing():
     import sys
 
     root = pathlib.Path(__file__).resolve().parents[2]
-    res = subprocess.run([sys.executable, "bench/dtqn_checkpoint.py", "--steps", "500", "--repeats", "1", "--no-doc"],
-                         cwd=root, capture_output=True, text=True, timeout=300, check=False)
+    res = subprocess.run(
+        [sys.executable, "bench/dtqn_checkpoint.py", "--steps", "500", "--repeats", "1", "--no-doc"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     assert "| 500 | 0 |" in res.stdout

@@ -20,8 +20,15 @@ def _run(root: pathlib.Path, name: str, returns: list[float]) -> pathlib.Path:
     rows = ["frames,episode_return,episode_length,success_rate"]
     rows += [f"{(i + 1) * 2048},{r},{30 - i},{(r + 1) / 2}" for i, r in enumerate(returns)]
     (d / "metrics.csv").write_text("\n".join(rows) + "\n")
-    (d / "summary.json").write_text(json.dumps({"final_return": returns[-1], "final_episode_length": 30.0 - len(returns),
-                                                "final_success_rate": (returns[-1] + 1) / 2}))
+    (d / "summary.json").write_text(
+        json.dumps(
+            {
+                "final_return": returns[-1],
+                "final_episode_length": 30.0 - len(returns),
+                "final_success_rate": (returns[-1] + 1) / 2,
+            }
+        )
+    )
     return d
 
 
@@ -34,8 +41,10 @@ def test_metric_curve_reads_any_column_and_is_nan_without_values(tmp_path):
 
 
 def test_figure5_panels_and_the_task_grid_are_written(tmp_path):
-    runs = {"ppo": [_run(tmp_path, f"ppo{s}", [-1.0, -0.5, 0.2 + 0.1 * s]) for s in range(3)],
-            "elsllm": [_run(tmp_path, f"els{s}", [-1.0, 0.5, 0.9]) for s in range(3)]}
+    runs = {
+        "ppo": [_run(tmp_path, f"ppo{s}", [-1.0, -0.5, 0.2 + 0.1 * s]) for s in range(3)],
+        "elsllm": [_run(tmp_path, f"els{s}", [-1.0, 0.5, 0.9]) for s in range(3)],
+    }
     out = plot_metric_panels(runs, tmp_path / "fig5.png", title="RandomMaze", frames_per_iteration=2048)
     assert out.is_file() and out.stat().st_size > 10_000
     out = plot_task_grid({"RandomMaze": runs, "Unlock": {"ppo": runs["ppo"]}}, tmp_path / "grid.png")
@@ -79,8 +88,12 @@ def test_the_task_grid_legend_names_every_agent_and_the_floor_once_whichever_pan
     ppo = [_run(tmp_path, f"ppo{s}", [-1.0, 0.2]) for s in range(2)]
     els = [_run(tmp_path, f"els{s}", [-1.0, 0.5]) for s in range(3)]
     # the first task lacks ELSLLM and has no floor: both come from the second task's panels
-    plot_task_grid({"A": {"ppo": ppo}, "B": {"ppo": ppo[:1], "elsllm": els}}, tmp_path / "grid.png",
-                   floors={"B": 0.0}, floor_label="random")
+    plot_task_grid(
+        {"A": {"ppo": ppo}, "B": {"ppo": ppo[:1], "elsllm": els}},
+        tmp_path / "grid.png",
+        floors={"B": 0.0},
+        floor_label="random",
+    )
     (legend,) = saved[0].legends
     assert [t.get_text() for t in legend.get_texts()] == ["ELSLLM", "PPO", "random"]
     plt.close(saved[0])
@@ -93,11 +106,15 @@ def test_bars_mark_an_agent_with_one_seed_and_draw_it_no_whisker():
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots()
-    labels = _bars(ax, {"ppo": [0.2, 0.4, 0.3], "elsllm": [0.5], "dtqn": [float("nan")]},
-                   {"ppo": "C0", "elsllm": "C1", "dtqn": "C2"}, "final return")
+    labels = _bars(
+        ax,
+        {"ppo": [0.2, 0.4, 0.3], "elsllm": [0.5], "dtqn": [float("nan")]},
+        {"ppo": "C0", "elsllm": "C1", "dtqn": "C2"},
+        "final return",
+    )
     assert labels == ["PPO", "ELSLLM (1 seed)", "DTQN (no value)"]  # the seed's names
     bars = next(c for c in ax.containers if isinstance(c, matplotlib.container.BarContainer))
     whiskers = bars.errorbar.lines[2][0].get_segments()
-    assert whiskers[0][0][1] < 0.3 < whiskers[0][1][1]       # ppo: an interval around its mean
-    assert all(len(w) == 0 for w in whiskers[1:])             # one seed or none: no whisker
+    assert whiskers[0][0][1] < 0.3 < whiskers[0][1][1]  # ppo: an interval around its mean
+    assert all(len(w) == 0 for w in whiskers[1:])  # one seed or none: no whisker
     plt.close(fig)

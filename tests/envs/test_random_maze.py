@@ -166,7 +166,9 @@ def test_global_numpy_state_is_not_used():
     np.testing.assert_array_equal(first, env.maze)
 
 
-@pytest.mark.parametrize("kwargs", [dict(min_size=10, max_size=5), dict(view=4), dict(illegal_move="bounce"), dict(max_steps=0)])
+@pytest.mark.parametrize(
+    "kwargs", [dict(min_size=10, max_size=5), dict(view=4), dict(illegal_move="bounce"), dict(max_steps=0)]
+)
 def test_bad_options(kwargs):
     with pytest.raises(ValueError):
         RandomMazeEnv(**kwargs)

@@ -15,13 +15,16 @@ def test_the_pool_prints_whole_lines_when_runs_go_two_at_a_time(tmp_path, capfd,
     assert run_jobs(todo, 2, tag="pool") == 0
     lines = capfd.readouterr().out.splitlines()
     assert len(lines) == 16 and all(line.startswith("[pool] ") and line.count("[pool]") == 1 for line in lines)
-    assert sorted(line for line in lines if "finished" in line) == sorted(f"[pool] finished: {j.run.path}" for j in todo)
+    assert sorted(line for line in lines if "finished" in line) == sorted(
+        f"[pool] finished: {j.run.path}" for j in todo
+    )
 
 
 def test_one_job_at_a_time_stops_at_the_first_failure_and_a_checkpoint_resumes(tmp_path, monkeypatch):
     ran = []
-    monkeypatch.setattr(Job, "command", lambda self: ran.append(self.run.path.name) or [sys.executable, "-c",
-                                                                                          "raise SystemExit(3)"])
+    monkeypatch.setattr(
+        Job, "command", lambda self: ran.append(self.run.path.name) or [sys.executable, "-c", "raise SystemExit(3)"]
+    )
     assert run_jobs([Job(RunDir(tmp_path / "a"), ()), Job(RunDir(tmp_path / "b"), ())], 1) == 3
     assert ran == ["a"]
     with pytest.raises(ValueError, match="at least 1"):

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from elsllm_rl.experiments import claims, jobs, plan, report, reproduce, specs
+from elsllm_rl.experiments import claims, plan, report, reproduce, specs
 from elsllm_rl.experiments.plan import plan_table
 from elsllm_rl.run import RunDir
 
@@ -142,7 +142,8 @@ def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path,
     commit("old_a", "elsllm_train_input", None, 40.0)  # before settings= existed: HELM's
     commit("old_b", "elsllm_train_input", "helm", 50.0)
     commit("old_c", "dtqn", "helm", 70.0)
-    assert plan.measured_fps(tmp_path / "docs" / "results")[("elsllm_train_input", "grid")] == 45.0  # none at the grid's settings yet
+    # none at the grid's settings yet: every run counts
+    assert plan.measured_fps(tmp_path / "docs" / "results")[("elsllm_train_input", "grid")] == 45.0
     commit("new", "elsllm_train_input", "tuned", 120.0)
     commit("ppo_helm", "ppo", "helm", 900.0)
     fps = plan.measured_fps(tmp_path / "docs" / "results")
@@ -205,8 +206,12 @@ def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_pa
 
 def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
     out = tmp_path / "out"
-    finals = {("fig6", "ppo"): [0.96, 0.95, 0.97], ("fig6rgb", "ppo"): [0.50, 0.40, 0.45],
-              ("fig6", "elsllm"): [0.96, 0.96, 0.95], ("fig6rgb", "elsllm"): [0.95, 0.96, 0.96]}
+    finals = {
+        ("fig6", "ppo"): [0.96, 0.95, 0.97],
+        ("fig6rgb", "ppo"): [0.50, 0.40, 0.45],
+        ("fig6", "elsllm"): [0.96, 0.96, 0.95],
+        ("fig6rgb", "elsllm"): [0.95, 0.96, 0.96],
+    }
     for (exp, agent), values in finals.items():
         for seed, value in enumerate(values):
             run = out / exp / f"{agent}_DoorKey-5x5_s{seed}"
@@ -228,37 +233,47 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
         for seed in range(3):
             run = out / "fig8" / f"{agent}_Unlock_s{seed}"
             run.mkdir(parents=True)
-            (run / "summary.json").write_text(json.dumps({"env": "Unlock", "agent": agent, "frames": 4000,
-                                                          "final_return": 0.95}))
-            rows = [f"{i},{1000 * (i + 1)},100,{0.0 if i < late else 0.95 - 0.01 * seed},10,1,4"
-                    for i in range(4)]
-            (run / "metrics.csv").write_text("iteration,frames,fps,episode_return,episode_length,success_rate,"
-                                             "episodes\n" + "\n".join(rows) + "\n")
+            (run / "summary.json").write_text(
+                json.dumps({"env": "Unlock", "agent": agent, "frames": 4000, "final_return": 0.95})
+            )
+            rows = [f"{i},{1000 * (i + 1)},100,{0.0 if i < late else 0.95 - 0.01 * seed},10,1,4" for i in range(4)]
+            (run / "metrics.csv").write_text(
+                "iteration,frames,fps,episode_return,episode_length,success_rate,episodes\n" + "\n".join(rows) + "\n"
+            )
     section = report.write_report("cpu", out, ["fig8"]).read_text().split("### Figure 8")[1]
     verdict_rows, auc_rows = section.split("The area under the return curve")
     assert "| Unlock | level (+0.000" in verdict_rows  # the verdict: the same final return
     assert "not part of the verdict" in auc_rows
-    # the AUC: ELSLLM level with TrainInput (the same curve), ahead of TrainLLM (three quarters of its curve at 0, against a quarter)
+    # the AUC: ELSLLM level with TrainInput (the same curve), ahead of TrainLLM (three quarters of its
+    # curve at 0, against a quarter)
     assert "| Unlock | level (+0.000" in auc_rows and "ahead (+0.47" in auc_rows
 
 
 def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
     out = tmp_path / "out"
     # ELSLLM ahead on Dodgeball and Miner; on Caveflyer every agent low, HELM not run
-    returns = {"procgen:dodgeball": {"elsllm": 4.0, "ppo": 2.0, "lstm_ppo": 2.0, "helm": 2.0},
-               "procgen:miner": {"elsllm": 5.0, "ppo": 3.0, "lstm_ppo": 3.0, "helm": 3.0},
-               "procgen:caveflyer": {"elsllm": 1.0, "ppo": 1.0, "lstm_ppo": 1.0}}
+    returns = {
+        "procgen:dodgeball": {"elsllm": 4.0, "ppo": 2.0, "lstm_ppo": 2.0, "helm": 2.0},
+        "procgen:miner": {"elsllm": 5.0, "ppo": 3.0, "lstm_ppo": 3.0, "helm": 3.0},
+        "procgen:caveflyer": {"elsllm": 1.0, "ppo": 1.0, "lstm_ppo": 1.0},
+    }
     for env, agents in returns.items():
         for agent, value in agents.items():
             for seed in range(3):
                 run = out / "fig7" / f"{agent}_{env.replace(':', '-')}_s{seed}"
                 run.mkdir(parents=True)
-                (run / "summary.json").write_text(json.dumps({"env": env, "agent": agent,
-                                                              "final_return": value + 0.1 * seed}))
+                (run / "summary.json").write_text(
+                    json.dumps({"env": env, "agent": agent, "final_return": value + 0.1 * seed})
+                )
     # the random policy: 0.5 on Miner's episodes, 1.1 on Caveflyer's; not played on Dodgeball
-    (out / "fig7" / "random_policy.json").write_text(json.dumps(
-        {"procgen:miner": {"episodes": 4, "returns": [0.0, 1.0, 0.0, 1.0]},
-         "procgen:caveflyer": {"episodes": 4, "returns": [1.0, 1.2, 1.0, 1.2]}}))
+    (out / "fig7" / "random_policy.json").write_text(
+        json.dumps(
+            {
+                "procgen:miner": {"episodes": 4, "returns": [0.0, 1.0, 0.0, 1.0]},
+                "procgen:caveflyer": {"episodes": 4, "returns": [1.0, 1.2, 1.0, 1.2]},
+            }
+        )
+    )
     section = report.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
     assert "**Verdict: holds.**" in section  # Maze and Caveflyer do not decide it
     assert "| procgen:caveflyer | level (+0.000" in section
@@ -300,8 +315,16 @@ def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, m
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
     assert reproduce.reproduce("smoke", list(specs.PAPER_CLAIMS), tmp_path, parallel=1, in_process=True) == 0
     text = (tmp_path / "results" / "REPORT.md").read_text()
-    for claim in ("Figure 5:", "Figure 6: ELSLLM best", "Figure 6: HELM significantly inferior",
-                  "Figure 6: LSTM-PPO mixed", "Table 1:", "Figure 7:", "Figure 8:", "Table 2:"):
+    for claim in (
+        "Figure 5:",
+        "Figure 6: ELSLLM best",
+        "Figure 6: HELM significantly inferior",
+        "Figure 6: LSTM-PPO mixed",
+        "Table 1:",
+        "Figure 7:",
+        "Figure 8:",
+        "Table 2:",
+    ):
         assert f"### {claim}" in text, claim
     assert text.count("**Verdict: ") == 8
     for name in ("fig5", "fig6", "fig7", "fig8"):
@@ -315,8 +338,12 @@ def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_c
     frames = specs.EXPERIMENTS["fig6"].frames_for("Unlock", "cpu")
 
     def evaluation(seed, mse):
-        return {"agent": "ppo", "seed": seed, "frames": frames,
-                "value_error": {"mse": mse, "episode_mse": [mse, mse], "episode_length": [10, 10]}}
+        return {
+            "agent": "ppo",
+            "seed": seed,
+            "frames": frames,
+            "value_error": {"mse": mse, "episode_mse": [mse, mse], "episode_length": [10, 10]},
+        }
 
     (out / "table2").mkdir(parents=True)  # seed 0's evaluation is committed; its checkpoint is on another machine
     (out / "table2" / "ppo_Unlock_s0.json").write_text(json.dumps(evaluation(0, 0.01)))

@@ -39,7 +39,9 @@ def test_learner_recompute_equals_collection_with_and_without_prefix():
     first = recompute_over_slices(ref.lm.sequence, e[:, :30], steps[:, :30], SCHEDULE)
     torch.testing.assert_close(first, data["belief"][:, :30], atol=1e-4, rtol=0)
     # the second batch: its first contexts begin in the first batch
-    second = recompute_over_slices(ref.lm.sequence, e[:, 30:], steps[:, 30:], SCHEDULE, prefix_embeddings=e[:, 30 - (W - 1) : 30])
+    second = recompute_over_slices(
+        ref.lm.sequence, e[:, 30:], steps[:, 30:], SCHEDULE, prefix_embeddings=e[:, 30 - (W - 1) : 30]
+    )
     torch.testing.assert_close(second, data["belief"][:, 30:], atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="prefix"):
         recompute_over_slices(ref.lm.sequence, e[:, 30:], steps[:, 30:], SCHEDULE)

@@ -110,7 +110,9 @@ def test_rows_subsets_start_cache_and_layers():
         lm(TensorDict({"lm_input": embeds[[1, 3], t], "env_index": torch.tensor([1, 3])}, batch_size=[2]))
     out = lm(TensorDict({"lm_input": embeds[:, 0]}, batch_size=[4]))["belief"]
     torch.testing.assert_close(out[[0, 2]], lm.sequence(embeds[[0, 2], :1])[:, 0], **TOL)
-    torch.testing.assert_close(out[[1, 3]], lm.sequence(torch.cat([embeds[[1, 3], :5], embeds[[1, 3], :1]], 1))[:, -1], **TOL)
+    torch.testing.assert_close(
+        out[[1, 3]], lm.sequence(torch.cat([embeds[[1, 3], :5], embeds[[1, 3], :1]], 1))[:, -1], **TOL
+    )
 
 
 def test_hopfield_patterns_are_the_adaptive_embeddings():
@@ -132,9 +134,25 @@ def test_bf16_step_stays_close():
 
 def test_wt103_default_config_and_flops():
     cfg = TransfoXLConfig()
-    assert (cfg.n_layer, cfg.d_model, cfg.vocab_size, cfg.cutoffs, cfg.div_val) == (18, 1024, 267735, [20000, 40000, 200000], 4)
-    small = TransfoXLConfig(vocab_size=30, cutoffs=[10], div_val=2, d_model=8, d_embed=8, n_head=2, d_head=4,
-                            d_inner=16, n_layer=2, mem_len=4)
+    assert (cfg.n_layer, cfg.d_model, cfg.vocab_size, cfg.cutoffs, cfg.div_val) == (
+        18,
+        1024,
+        267735,
+        [20000, 40000, 200000],
+        4,
+    )
+    small = TransfoXLConfig(
+        vocab_size=30,
+        cutoffs=[10],
+        div_val=2,
+        d_model=8,
+        d_embed=8,
+        n_head=2,
+        d_head=4,
+        d_inner=16,
+        n_layer=2,
+        mem_len=4,
+    )
     weights = TransfoXLWeights.from_model(TransfoXLModel(small))
     assert IncrementalTransfoXL.flops_per_token(weights, 4) > IncrementalTransfoXL.flops_per_token(weights, 0)
 
@@ -214,11 +232,23 @@ def test_recipe_trains_with_a_transfo_xl_directory(tmp_path, agent):
     train = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(train)
     run_dir = tmp_path / agent
-    code = train.main([
-        f"agent={agent}", f"lm={FIXTURES / 'post_ln'}", "window=4", "env=DoorKey-5x5", "env_options={obs_mode: symbolic}",
-        "num_envs=2", "rollout_len=16", "minibatches=2", "epochs=1", "features=16", "total_frames=64",
-        "progress=false", f"run_dir={run_dir}",
-    ])
+    code = train.main(
+        [
+            f"agent={agent}",
+            f"lm={FIXTURES / 'post_ln'}",
+            "window=4",
+            "env=DoorKey-5x5",
+            "env_options={obs_mode: symbolic}",
+            "num_envs=2",
+            "rollout_len=16",
+            "minibatches=2",
+            "epochs=1",
+            "features=16",
+            "total_frames=64",
+            "progress=false",
+            f"run_dir={run_dir}",
+        ]
+    )
     assert code == 0
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["frames"] == 64
@@ -231,8 +261,14 @@ def test_wt103_bench_script_runs_on_the_small_shape():
 
     root = pathlib.Path(__file__).resolve().parents[2]
     doc = (root / "docs" / "benchmarks.md").read_text()
-    res = subprocess.run([sys.executable, "bench/transfo_xl_wt103.py", "--shape", "small", "--envs", "2"],
-                         cwd=root, capture_output=True, text=True, timeout=300, check=False)
+    res = subprocess.run(
+        [sys.executable, "bench/transfo_xl_wt103.py", "--shape", "small", "--envs", "2"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     assert "belief env-steps/s, mem_len 8" in res.stdout
     assert (root / "docs" / "benchmarks.md").read_text() == doc

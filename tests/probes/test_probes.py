@@ -9,14 +9,14 @@ import pytest
 import torch
 
 from elsllm_rl import BeliefTransform, make_env
-from elsllm_rl.probes.latents import SINCE_CAP, Target
-from elsllm_rl.probes.linear import episode_split
 from elsllm_rl.probes.data import ProbeData, collect_probe_data
 from elsllm_rl.probes.features import (
     FeatureSpec,
     belief_features,
     compute_features,
 )
+from elsllm_rl.probes.latents import SINCE_CAP, Target
+from elsllm_rl.probes.linear import episode_split
 from elsllm_rl.probes.scores import run_probes
 from elsllm_rl.run import load_config
 from elsllm_rl.training import train

@@ -3,7 +3,6 @@ same, and a dead worker stops the run with one clear error (on a local Ray insta
 from __future__ import annotations
 
 import csv
-import importlib.util
 import os
 import pathlib
 from types import SimpleNamespace
@@ -12,9 +11,9 @@ import pytest
 import torch
 
 from elsllm_rl.agents import get_agent
+from elsllm_rl.agents.environment import make_agent_env
 from elsllm_rl.run import load_config
 from elsllm_rl.training.collectors import make_collector, ray_available
-from elsllm_rl.agents.environment import make_agent_env
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["agent=elsllm", "lm=tiny", "window=8", "env_options={obs_mode: symbolic}", "num_envs=4", "rollout_len=8",
@@ -107,7 +106,7 @@ def test_a_local_ray_instance_takes_the_cores_this_process_may_run_on(monkeypatc
     monkeypatch.delenv("RAY_worker_niceness")
     local = collectors._ray_init_config({"ray_address": None})
     assert local["num_cpus"] == 3 and local["address"] is None
-    assert os.environ["RAY_worker_niceness"] == "0"
+    assert os.environ["RAY_worker_niceness"] == "0"  # noqa: SIM112 (Ray reads this exact name)
     remote = collectors._ray_init_config({"ray_address": "ray://head:10001"})
     assert "num_cpus" not in remote and remote["address"] == "ray://head:10001"
 

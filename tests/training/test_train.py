@@ -152,7 +152,6 @@ def test_checkpoint_from_before_a_new_key_resumes_at_its_default(tmp_path):
 
 
 def test_sequence_minibatches_normalise_advantages_over_the_whole_batch():
-    from types import SimpleNamespace
 
     from elsllm_rl.agents import PPOHooks
     from elsllm_rl.agents.ablations import TrainedBeliefHooks
@@ -182,8 +181,7 @@ def test_shared_trunk_loss_gives_the_two_operator_gradients(agent):
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
 
-    from elsllm_rl.agents import get_agent
-    from elsllm_rl.agents import make_agent_env
+    from elsllm_rl.agents import get_agent, make_agent_env
     from elsllm_rl.training.ppo import make_ppo_loss
 
     cfg = load_config([f"agent={agent}", *TINY[:-1]])
@@ -258,7 +256,8 @@ def test_settings_tuned_follows_same_as_to_another_agents_choice(tmp_path):
     assert load_config(["agent=elsllm_train_input", "env=Unlock"], config_dir=configs)["lr"] == 3.0e-4
     entries["elsllm_train_llm"] = {"same_as": "ppo"}  # ppo has no entry
     (configs / "tuned.yaml").write_text(yaml.safe_dump(entries))
-    with pytest.raises(ValueError, match="no settings for agent 'ppo' yet \\(reached by same_as from 'elsllm_train_llm'"):
+    reached = r"no settings for agent 'ppo' yet \(reached by same_as from 'elsllm_train_llm'"
+    with pytest.raises(ValueError, match=reached):
         load_config(["agent=elsllm_train_llm", "settings=tuned"], config_dir=configs)
     entries.update(ppo={"same_as": "elsllm_train_llm"})
     (configs / "tuned.yaml").write_text(yaml.safe_dump(entries))

@@ -29,7 +29,9 @@ def test_exact_values_after_known_actions():
         nxt = td["next"]
         if nxt["done"].item():
             break
-        expected = torch.cat([F.one_hot(torch.tensor(action), D_A).float(), nxt["observation"].float().reshape(-1) / 255])
+        expected = torch.cat(
+            [F.one_hot(torch.tensor(action), D_A).float(), nxt["observation"].float().reshape(-1) / 255]
+        )
         torch.testing.assert_close(nxt["token"], expected)
         td = nxt
 
@@ -82,9 +84,7 @@ def _check_tokens_follow_actions(data, d_a):
 @pytest.mark.slow
 def test_partial_resets_inside_multisync_collector():
     make = functools.partial(make_env, "RandomMaze", num_envs=2, seed=0)
-    collector = MultiSyncCollector(
-        [make, make], None, frames_per_batch=80, total_frames=160, cat_results="stack"
-    )
+    collector = MultiSyncCollector([make, make], None, frames_per_batch=80, total_frames=160, cat_results="stack")
     try:
         for data in collector:
             data = data.reshape(-1, data.shape[-1])

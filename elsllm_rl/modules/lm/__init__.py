@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from elsllm_rl.modules.lm.caches import KVCache, StartCache
 from elsllm_rl.modules.lm.decode_linear import LM_DTYPES, DecodeLinear
-from elsllm_rl.modules.lm.families import TransfoXLFamily, TransformerFamily, family_of
+from elsllm_rl.modules.lm.families import TransformerFamily, TransfoXLFamily, family_of
 from elsllm_rl.modules.lm.language_model import FrozenLanguageModel, LanguageModel, TrainableLanguageModel
 from elsllm_rl.modules.lm.loading import SUPPORTED_MODEL_TYPES, build_random_lm, load_hf_model, minilm_path, resolve_lm
 from elsllm_rl.modules.lm.protocol import IncrementalLM

@@ -11,7 +11,6 @@ import logging
 
 import torch
 
-from elsllm_rl.modules.lm.protocol import IncrementalLM
 from elsllm_rl.modules.lm.transfo_xl import TransfoXLModel
 from elsllm_rl.modules.lm.transfo_xl_kernel import IncrementalTransfoXL, TransfoXLWeights
 from elsllm_rl.modules.lm.transformer import IncrementalTransformer, TransformerWeights
@@ -65,7 +64,9 @@ class TransfoXLFamily:
     def kernel(self, model: TransfoXLModel, window: int | None, keep: int | None, layer: int, start_cache: int,
                lm_dtype: str) -> IncrementalTransfoXL:
         if keep is not None:
-            raise ValueError(f"keep={keep}: a TransfoXL LM has no window re-encode (its memory slides); leave keep unset")
+            raise ValueError(
+                f"keep={keep}: a TransfoXL LM has no window re-encode (its memory slides); leave keep unset"
+            )
         if window is None:
             window = min(DEFAULT_WINDOW, model.config.mem_len)
         return IncrementalTransfoXL(self.weights(model), window, layer, start_cache=start_cache, lm_dtype=lm_dtype)

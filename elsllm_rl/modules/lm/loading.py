@@ -115,7 +115,9 @@ def load_hf_model(lm: str, seed: int = 0, device: str = "cpu") -> torch.nn.Modul
             config.is_decoder = True  # run the encoder causally
             config.add_cross_attention = False
         model = AutoModel.from_pretrained(name, config=config, local_files_only=True)
-        logger.info("loaded %s (%s, %d layers, width %d)", name, config.model_type, config.num_hidden_layers, config.hidden_size)
+        logger.info(
+            "loaded %s (%s, %d layers, width %d)", name, config.model_type, config.num_hidden_layers, config.hidden_size
+        )
     if model.get_input_embeddings() is None:
         raise ValueError(f"lm {lm!r} has no input embeddings; ELSLLM retrieves from the input-embedding matrix")
     model.eval()

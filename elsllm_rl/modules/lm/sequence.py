@@ -42,7 +42,7 @@ def recompute_over_slices(
     Raises:
         ValueError: a context reaches back before the prefix.
     """
-    n, t, d = embeddings.shape
+    n, t, _ = embeddings.shape
     p = 0 if prefix_embeddings is None else prefix_embeddings.shape[1]
     full = embeddings if p == 0 else torch.cat([prefix_embeddings, embeddings], 1)
     c = schedule.context_lengths(steps)  # (N, T)

@@ -71,14 +71,18 @@ class TransfoXLConfig:
                 relative one of the checkpoints (``attn_type`` 0), or inconsistent sizes.
         """
         if config.get("model_type") != "transfo-xl":
-            raise ValueError(f"not a TransfoXL config: model_type is {config.get('model_type')!r}, expected 'transfo-xl'")
+            raise ValueError(
+                f"not a TransfoXL config: model_type is {config.get('model_type')!r}, expected 'transfo-xl'"
+            )
         if "vocab_size" not in config and "n_token" in config:  # the oldest configs
             config = {**config, "vocab_size": config["n_token"]}
         names = {f.name for f in fields(cls)}
         out = cls(**{k: v for k, v in config.items() if k in names})
         if out.attn_type != 0:
-            raise ValueError(f"TransfoXL attn_type={out.attn_type}: only the relative attention of the "
-                             "released checkpoints (attn_type 0) is implemented, as in Hugging Face's")
+            raise ValueError(
+                f"TransfoXL attn_type={out.attn_type}: only the relative attention of the "
+                "released checkpoints (attn_type 0) is implemented, as in Hugging Face's"
+            )
         if list(out.cutoffs) != sorted(out.cutoffs) or any(not 0 < c < out.vocab_size for c in out.cutoffs):
             raise ValueError(f"TransfoXL cutoffs {out.cutoffs} must increase within 1..vocab_size-1 ({out.vocab_size})")
         if out.mem_len < 1:
@@ -134,8 +138,9 @@ class AdaptiveEmbedding(nn.Module):
         """The embedding of every id ``(vocab_size, d_model)``: what the model reads for each
         word, so HELM's (and this project's) Hopfield patterns."""
         dev = self.emb_layers[0].weight.device
-        return torch.cat([self(torch.arange(s, min(s + chunk, self.n_token), device=dev))
-                          for s in range(0, self.n_token, chunk)])
+        return torch.cat(
+            [self(torch.arange(s, min(s + chunk, self.n_token), device=dev)) for s in range(0, self.n_token, chunk)]
+        )
 
 
 class _PositionalEmbedding(nn.Module):
@@ -168,7 +173,10 @@ class _PositionwiseFF(nn.Module):
         super().__init__()
         # indices 0 and 3 as in the checkpoints (Linear, ReLU, Dropout, Linear, Dropout)
         self.CoreNet = nn.Sequential(
-            nn.Linear(config.d_model, config.d_inner), nn.ReLU(), nn.Identity(), nn.Linear(config.d_inner, config.d_model)
+            nn.Linear(config.d_model, config.d_inner),
+            nn.ReLU(),
+            nn.Identity(),
+            nn.Linear(config.d_inner, config.d_model),
         )
         self.layer_norm = nn.LayerNorm(config.d_model, eps=config.layer_norm_epsilon)
 
@@ -244,8 +252,12 @@ class TransfoXLModel(nn.Module):
         return self.layers[layer].dec_attn.r_net(self.pos_emb(distances)).view(-1, c.n_head, c.d_head)
 
     def forward(
-        self, inputs_embeds: torch.Tensor, mems: list[torch.Tensor] | None = None, output_hidden_states: bool = False,
-        band: bool = False, mem_len: int | None = None,
+        self,
+        inputs_embeds: torch.Tensor,
+        mems: list[torch.Tensor] | None = None,
+        output_hidden_states: bool = False,
+        band: bool = False,
+        mem_len: int | None = None,
     ) -> TransfoXLOutput:
         """``inputs_embeds`` ``(B, T, d_model)``; ``mems`` per layer ``(B, M, d_model)``;
         ``mem_len`` overrides the config's memory length."""
@@ -274,7 +286,11 @@ class TransfoXLModel(nn.Module):
             hids.append(x)
             att, ff = layer.dec_attn, layer.pos_ff
             cat = x if mems is None else torch.cat([mems[li], x], 1)  # (B, K, d)
-            w = F.layer_norm(cat, (d,), att.layer_norm.weight, att.layer_norm.bias, c.layer_norm_epsilon) if c.pre_lnorm else cat
+            w = (
+                F.layer_norm(cat, (d,), att.layer_norm.weight, att.layer_norm.bias, c.layer_norm_epsilon)
+                if c.pre_lnorm
+                else cat
+            )
             q, k, v = att.qkv_net(w).view(b, klen, 3, heads, hd).unbind(2)
             q = q[:, mlen:]  # (B, T, H, hd)
             r_w, r_r = self.relative_biases(li)
@@ -292,10 +308,14 @@ class TransfoXLModel(nn.Module):
                 x = att.layer_norm(x + out)
                 x = ff.layer_norm(x + ff.CoreNet(x))
         with torch.no_grad():
-            new_mems = [(h if mems is None else torch.cat([m, h], 1))[:, -mem_len:].detach()
-                        for m, h in zip(mems or [None] * len(hids), hids, strict=True)]
+            new_mems = [
+                (h if mems is None else torch.cat([m, h], 1))[:, -mem_len:].detach()
+                for m, h in zip(mems or [None] * len(hids), hids, strict=True)
+            ]
         return TransfoXLOutput(
-            last_hidden_state=x, hidden_states=(*hids, x) if output_hidden_states else None, mems=new_mems,
+            last_hidden_state=x,
+            hidden_states=(*hids, x) if output_hidden_states else None,
+            mems=new_mems,
         )
 
 
@@ -345,7 +365,7 @@ def load_transfo_xl(path: str | pathlib.Path) -> TransfoXLModel:
     config = TransfoXLConfig.from_dict(json.loads(config_path.read_text()))
     state = _read_weights(directory)
     if any(k.startswith("transformer.") for k in state):
-        state = {k[len("transformer."):]: v for k, v in state.items() if k.startswith("transformer.")}
+        state = {k[len("transformer.") :]: v for k, v in state.items() if k.startswith("transformer.")}
     model = TransfoXLModel(config)
     expected = model.state_dict()
     if not config.untie_r:  # some savers keep the shared biases under each layer too
@@ -354,12 +374,20 @@ def load_transfo_xl(path: str | pathlib.Path) -> TransfoXLModel:
     unexpected = sorted(set(state) - set(expected))
     wrong = sorted(k for k in set(state) & set(expected) if state[k].shape != expected[k].shape)
     if missing or unexpected or wrong:
-        detail = "; ".join(f"{what}: {', '.join(keys[:5])}{' ...' if len(keys) > 5 else ''}"
-                           for what, keys in (("missing", missing), ("unexpected", unexpected), ("mis-shaped", wrong)) if keys)
+        detail = "; ".join(
+            f"{what}: {', '.join(keys[:5])}{' ...' if len(keys) > 5 else ''}"
+            for what, keys in (("missing", missing), ("unexpected", unexpected), ("mis-shaped", wrong))
+            if keys
+        )
         raise ValueError(f"TransfoXL weights in {str(directory)!r} do not fit its config.json ({detail})")
     model.load_state_dict({**expected, **state})
     model.eval()
     model.requires_grad_(False)
-    logger.info("loaded %s (transfo-xl, %d layers, width %d, vocabulary %d)", directory, config.n_layer,
-                config.d_model, config.vocab_size)
+    logger.info(
+        "loaded %s (transfo-xl, %d layers, width %d, vocabulary %d)",
+        directory,
+        config.n_layer,
+        config.d_model,
+        config.vocab_size,
+    )
     return model
