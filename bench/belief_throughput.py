@@ -57,6 +57,7 @@ def time_incremental(kebse, tokens, starts, warmup: int, measure: int) -> float:
     return (time.perf_counter() - t0) / measure
 
 
+@torch.no_grad()
 def time_recompute(kebse, tokens, window: int, steps: int) -> float:
     """Seconds per step of the naive path at a full window."""
     lm: FrozenLanguageModel = kebse[-1]
@@ -67,12 +68,12 @@ def time_recompute(kebse, tokens, window: int, steps: int) -> float:
         td = retrieval(TensorDict({"token": tokens[:, t]}, batch_size=[n]))
         aligned.append(td["lm_input"])
     context = torch.stack(aligned, 1)
-    lm.recompute(context)  # warm-up
+    lm.sequence(context)  # warm-up
     t0 = time.perf_counter()
     for t in range(window, window + steps):
         td = retrieval(TensorDict({"token": tokens[:, t]}, batch_size=[n]))
         context = torch.cat([context[:, 1:], td["lm_input"][:, None]], 1)
-        lm.recompute(context)
+        lm.sequence(context)
     return (time.perf_counter() - t0) / steps
 
 

@@ -1,4 +1,4 @@
-"""The seed's LM at its size: TransformerXL with random weights of the wt103 shape.
+"""The paper's LM at its size: TransformerXL with random weights of the wt103 shape.
 
 18 layers, d_model 1024, 16 heads of 64, d_inner 4096, a 267,735-word adaptive embedding
 (cutoffs 20k/40k/200k, div_val 4); the weights are random (the checkpoint is not on this

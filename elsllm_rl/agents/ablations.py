@@ -1,4 +1,4 @@
-"""The ablations of the paper's Figure 8, with the memory trained through the LM.
+"""The ablations of the paper's Figure 8, with the belief trained through the LM.
 
 - ``elsllm_train_input``: JLP and MHN replaced by a learnable MLP into the LM's embedding
   space; the pre-trained LM stays frozen, gradients flow through it to the MLP.

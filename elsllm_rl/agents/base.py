@@ -53,7 +53,7 @@ class PPOHooks:
     The PPO loop calls them at fixed points of an update; it knows no agent by name.
     """
 
-    #: PPO's minibatches are whole env sequences (a recurrent or trained memory)
+    #: PPO's minibatches are whole env sequences (the belief is trained over them)
     sequence_minibatches: bool = False
 
     def collect_policy(self, actor: TensorDictModuleBase) -> TensorDictModuleBase:

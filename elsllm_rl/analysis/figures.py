@@ -28,7 +28,7 @@ __all__ = [
     "plot_task_grid",
 ]
 
-#: the seed's task abbreviations (Figure 6)
+#: the paper's task abbreviations (Figure 6)
 TASK_ABBREVIATIONS = {
     "DoorKey-5x5": "DK5",
     "DoorKey-6x6": "DK6",
@@ -153,7 +153,7 @@ def plot_task_grid(
         out: the PNG path.
         title: figure title (say the budget).
         frames_per_iteration: ``{task: frames}``: a second x-axis in PPO iterations
-            (epochs, as the seed counts them) of this many frames.
+            (epochs, as the paper counts them) of this many frames.
         floors: ``{task: return}``: a reference return drawn as a dashed grey line
             across both of the task's panels, such as the uniform-random policy's mean
             (Figure 7's floor: a run on it has learned nothing random play does not get).
@@ -208,7 +208,7 @@ def plot_task_grid(
     return _finish(fig, axes, agents, title, out)
 
 
-#: the metrics of the seed's Figure 5: (metrics.csv column, summary.json key, axis label)
+#: the metrics of the paper's Figure 5: (metrics.csv column, summary.json key, axis label)
 FIGURE5_METRICS = (
     ("episode_return", "final_return", "episode reward"),
     ("episode_length", "final_episode_length", "episode length"),
@@ -224,12 +224,12 @@ def plot_metric_panels(
     exp_reward: bool = True,
     frames_per_iteration: int | None = None,
 ) -> pathlib.Path:
-    """The seed's Figure 5 layout for one task: one column per metric (episode reward,
+    """The paper's Figure 5 layout for one task: one column per metric (episode reward,
     episode length, success rate), curves over frames (mean over seeds, 95% bootstrap band)
     on top and bars of the final-20,480-frame value (mean over seeds, 95% bootstrap
     whiskers) below.
 
-    With ``exp_reward`` the reward is drawn as ``exp(R)``, as the seed does for RandomMaze
+    With ``exp_reward`` the reward is drawn as ``exp(R)``, as the paper does for RandomMaze
     (whose returns go down to -1): the exponential of each run's mean return, per point of
     the curve and for the final value.
 

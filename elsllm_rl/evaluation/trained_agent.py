@@ -28,7 +28,7 @@ class TrainedAgent:
         frames: the frames the checkpoint was trained for.
         value_policy: the policy with the critic: it acts as ``policy`` does and also
             writes the critic's ``state_value`` of the state it acts in (the whole
-            actor-critic operator, after the trained memory for the ablations); ``None``
+            actor-critic operator, after the trained belief for the ablations); ``None``
             for DTQN, which learns Q-values, not a state-value critic.
     """
 

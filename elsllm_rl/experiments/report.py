@@ -61,7 +61,7 @@ def read_aucs(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
 
 
 def _verdict_lines(title: str, claim: str, verdict: str, evidence: list[str]) -> list[str]:
-    return [f"### {title}", "", f"**Seed's claim.** {claim}", "", f"**Verdict: {verdict}.**", "", *evidence, ""]
+    return [f"### {title}", "", f"**The paper's claim.** {claim}", "", f"**Verdict: {verdict}.**", "", *evidence, ""]
 
 
 def _cell(verdict: str, diff: float, low: float, high: float) -> str:
@@ -158,7 +158,7 @@ def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: 
 
 def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
     """Table 1's claim, DTQN's numbers here beside the paper's, and the verdict."""
-    rows = ["| task | DTQN here: mean [95% CI] | seeds | the seed's mean ± std | here against the seed |",
+    rows = ["| task | DTQN here: mean [95% CI] | seeds | the paper's mean ± std | here against the paper |",
             "| --- | --- | --- | --- | --- |"]
     means = {}
     for env in envs:
@@ -177,29 +177,29 @@ def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
     verdict = long_tasks_unconverged(means, [e for e in envs if e in LONG_TASKS])
     return ("Table 1: DTQN on the seven MiniGrid tasks",
             ("DTQN (its paper's hyperparameters) does not fully converge on FourRooms, RedBlueDoors-6x6 and Unlock "
-             "within the budget (here: a final return below 0.9). The seed's Table 1: DK5 0.94 ± 0, DK6 0.31 ± 0.29, "
+             "within the budget (here: a final return below 0.9). The paper's Table 1: DK5 0.94 ± 0, DK6 0.31 ± 0.29, "
              "DOR 0.94 ± 0, FR 0.09 ± 0.02, KC 0 ± 0, RBD 0 ± 0, Unlock 0.64 ± 0.3."),
             verdict, rows)
 
 
 def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.Path | None = None) -> pathlib.Path:
-    """REPORT.md (at ``path``, default ``out/REPORT.md``): a verdict per claim of the seed,
+    """REPORT.md (at ``path``, default ``out/REPORT.md``): a verdict per claim of the paper,
     from the runs reported under ``out``.
 
-    Every claim of the seed gets its verdict whichever experiments ``only`` names (a claim
+    Every claim of the paper gets its verdict whichever experiments ``only`` names (a claim
     whose runs are not there yet reads *inconclusive at this budget (not run)*); the opt-in
     RGB section is written when named or when its results are under ``out``."""
     path = path or out / "REPORT.md"
-    # every claim of the seed, whichever experiments ran this time: the ones not run yet say so
+    # every claim of the paper, whichever experiments ran this time: the ones not run yet say so
     claims = [*PAPER_CLAIMS, *only] + (["fig6rgb"] if (out / "fig6rgb").is_dir() else [])
     prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
-    lines = [f"# Reproducing the seed: verdicts at the `{budget}` budget", "",
+    lines = [f"# Reproducing the paper: verdicts at the `{budget}` budget", "",
              (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
               "*holds*, *does not hold* or *inconclusive at this budget*; pairwise comparisons are of the final "
               "return (mean over the episodes of each run's last 20,480 frames), with the 95% bootstrap interval "
               "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0 and the difference is "
               f"at least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid episode), *level* when not."), ""]
-    lines += ["| experiment | frames per run here | the seed's | seeds | results |", "| --- | --- | --- | --- | --- |"]
+    lines += ["| experiment | frames per run here | the paper's | seeds | results |", "| --- | --- | --- | --- | --- |"]
 
     def fmt(d: dict[str, int]) -> str:
         return ", ".join(sorted({f"{v:,}" for v in d.values()}))
@@ -254,12 +254,12 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "the Caveflyer task.",
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
             note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.")
-        # the Caveflyer half of the claim has no threshold in the seed: the returns are shown, not judged
+        # the Caveflyer half of the claim has no threshold in the paper: the returns are shown, not judged
         lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets), beside the uniform-random "
                    "policy's (over its episodes, on levels apart from the training seeds'): an agent *above random* "
                    "has learned something by this budget. The verdict is on Dodgeball and Miner. The Caveflyer half "
-                   "of the claim (every method fails) is not judged: the seed sets no return below which a method "
-                   "fails, and far short of the seed's budget a return level with random does not tell failing "
+                   "of the claim (every method fails) is not judged: the paper sets no return below which a method "
+                   "fails, and far short of the paper's budget a return level with random does not tell failing "
                    "from not having learned yet."), "",
                   *_means_rows(section("fig7"), envs, ["ppo", "lstm_ppo", "helm", "elsllm"],
                                section("fig7", _random_floor)), ""]
@@ -271,7 +271,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "both ablations).",
             note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
                  "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
-        # the seed's Figure 8 is curves: how early each variant learns, beside the verdict's final return
+        # the paper's Figure 8 is curves: how early each variant learns, beside the verdict's final return
         ablations = ["elsllm_train_input", "elsllm_train_llm"]
         rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ablations)
         lines += [
@@ -290,7 +290,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines)
         rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines)
         lines += [
-            "### The RGB partial view (not a claim of the seed: its own observation, issue 14)",
+            "### The RGB partial view (not a claim of the paper: its own observation, issue 14)",
             "",
             "ELSLLM against PPO and HELM on the 56x56 RGB view, where the CNN's encoding is weaker:",
             "",
@@ -313,7 +313,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}
         rows = [
-            "| agent | value MSE here [95% CI] | seeds (MSE each) | states | the seed's MSE | here against the seed |",
+            "| agent | value MSE here [95% CI] | seeds (MSE each) | states | the paper's MSE "
+            "| here against the paper |",
             "| --- | --- | --- | --- | --- | --- |",
         ]
         for a in TABLE2_AGENTS:
@@ -331,7 +332,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                 + " |"
             )
         order_here = sorted(table, key=lambda a: table[a]["mse"])
-        order_seed = sorted(PAPER_TABLE2, key=PAPER_TABLE2.get)
+        order_paper = sorted(PAPER_TABLE2, key=PAPER_TABLE2.get)
         lines += _verdict_lines(
             "Table 2: ELSLLM's value estimates the most accurate on Unlock",
             "ELSLLM's estimated V-values are the most accurate (MSE: ELSLLM 0.0004 < HELM 0.0098 < PPO 0.0207 < "
@@ -340,7 +341,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             [
                 *rows,
                 "",
-                (f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; the seed's: {', '.join(order_seed)}."),
+                f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; "
+                f"the paper's: {', '.join(order_paper)}.",
             ],
         )
     # whole or not at all: two reproduce commands (fig7 and fig8 in two shells) may write it at once

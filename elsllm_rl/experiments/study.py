@@ -186,9 +186,9 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
     plot_task_grid(grid_runs, out / "figure.png", title=f"{title or out.name}: {frames} frames per run",
                    frames_per_iteration=per_iteration, floors={e: mean for e, (mean, _) in floors.items()})
     lines += [cpu_time_line("CPU time of these runs", seconds), "", "![all tasks](figure.png)", ""]
-    if "RandomMaze" in grid_runs:  # the seed's Figure 5: reward as exp(R), episode length, success rate
+    if "RandomMaze" in grid_runs:  # the paper's Figure 5: reward as exp(R), episode length, success rate
         plot_metric_panels(grid_runs["RandomMaze"], out / "figure5_RandomMaze.png",
-                           title=f"RandomMaze: {frames} frames per run (reward drawn as exp(R), as the seed does)",
+                           title=f"RandomMaze: {frames} frames per run (reward drawn as exp(R), as the paper does)",
                            frames_per_iteration=per_iteration.get("RandomMaze"))
         lines += ["![RandomMaze: reward, episode length, success rate](figure5_RandomMaze.png)", ""]
     for env, dirs in sorted(by_env.items()):

@@ -55,7 +55,7 @@ _HELM = {"lm": "minilm", "beta": 10.0, "jlp_scale": "jl", "similarity": "cosine"
 
 def default_feature_specs(lm: str = "minilm", grid: bool = True, num_layers: int = 6) -> list[FeatureSpec]:
     """The feature sets of issue 13: memory-free token, frame stacks of 4 and 16, ELSLLM's
-    belief (beta 1, the seed's projection scale, last layer), the same with random LM
+    belief (beta 1, the paper's projection scale, last layer), the same with random LM
     weights, HELM's belief, the token beside ELSLLM's belief, the ``jl`` scale and, with
     ``grid``, every beta of :data:`BELIEF_GRID` at every layer (the heatmap).
 

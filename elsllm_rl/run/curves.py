@@ -11,7 +11,7 @@ from elsllm_rl.run.metrics import read_metrics
 
 __all__ = ["AGENT_NAMES", "agent_name", "plot_runs", "save_figure", "smoothed_curve"]
 
-#: the agents' names as the seed writes them (legends and bar labels; runs keep the registry's names)
+#: the agents' names as the paper writes them (legends and bar labels; runs keep the registry's names)
 AGENT_NAMES = {
     "ppo": "PPO", "lstm_ppo": "LSTM-PPO", "dtqn": "DTQN", "helm": "HELM", "elsllm": "ELSLLM",
     "elsllm_train_input": "ELSLLM-TrainInput", "elsllm_train_llm": "ELSLLM-TrainLLM",
@@ -19,7 +19,7 @@ AGENT_NAMES = {
 
 
 def agent_name(agent: str) -> str:
-    """The seed's name of a registered agent (``"lstm_ppo"`` -> ``"LSTM-PPO"``); others unchanged.
+    """The paper's name of a registered agent (``"lstm_ppo"`` -> ``"LSTM-PPO"``); others unchanged.
 
     Examples:
         >>> agent_name("elsllm_train_llm"), agent_name("my_agent")

@@ -112,7 +112,7 @@ def test_bars_mark_an_agent_with_one_seed_and_draw_it_no_whisker():
         {"ppo": "C0", "elsllm": "C1", "dtqn": "C2"},
         "final return",
     )
-    assert labels == ["PPO", "ELSLLM (1 seed)", "DTQN (no value)"]  # the seed's names
+    assert labels == ["PPO", "ELSLLM (1 seed)", "DTQN (no value)"]  # the paper's names
     bars = next(c for c in ax.containers if isinstance(c, matplotlib.container.BarContainer))
     whiskers = bars.errorbar.lines[2][0].get_segments()
     assert whiskers[0][0][1] < 0.3 < whiskers[0][1][1]  # ppo: an interval around its mean

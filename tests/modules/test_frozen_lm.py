@@ -25,7 +25,7 @@ def _context_reference(lm: FrozenLanguageModel, embeds, resets, window, keep):
             if len(contexts[i]) >= window:
                 contexts[i] = contexts[i][-keep:]
             contexts[i].append(embeds[i, step])
-            out[i, step] = lm.recompute(torch.stack(contexts[i])[None])[0, -1]
+            out[i, step] = lm.sequence(torch.stack(contexts[i])[None])[0, -1]
     return out
 
 

@@ -44,7 +44,7 @@ def _check_beliefs_match_recompute(tokens, beliefs, starts, ref):
             if len(context) >= WINDOW:
                 context = context[-KEEP:]
             context.append(e[step])
-            expected = ref.lm.recompute(torch.stack(context)[None])[0, -1]
+            expected = ref.lm.sequence(torch.stack(context)[None])[0, -1]
             torch.testing.assert_close(beliefs[i, step], expected, atol=1e-4, rtol=0)
 
 
@@ -109,11 +109,11 @@ def test_partial_reset_clears_only_reset_envs(kind):
         seq = torch.stack(tokens, 1)  # (3, 5, d)
         # env 0 (and 2) ran on: its belief is the LM over its 5 tokens
         e0 = _aligned(ref, seq[0])
-        torch.testing.assert_close(nxt["belief"][0], ref.lm.recompute(e0[None])[0, -1], atol=1e-4, rtol=0)
+        torch.testing.assert_close(nxt["belief"][0], ref.lm.sequence(e0[None])[0, -1], atol=1e-4, rtol=0)
         # env 1 started again: [reset token], then [reset token, next token]
         e1 = _aligned(ref, torch.stack([out["token"][1], nxt["token"][1]]))
-        torch.testing.assert_close(out["belief"][1], ref.lm.recompute(e1[None, :1])[0, -1], atol=1e-4, rtol=0)
-        torch.testing.assert_close(nxt["belief"][1], ref.lm.recompute(e1[None])[0, -1], atol=1e-4, rtol=0)
+        torch.testing.assert_close(out["belief"][1], ref.lm.sequence(e1[None, :1])[0, -1], atol=1e-4, rtol=0)
+        torch.testing.assert_close(nxt["belief"][1], ref.lm.sequence(e1[None])[0, -1], atol=1e-4, rtol=0)
     finally:
         env.close()
 

@@ -158,17 +158,13 @@ class LanguageModel(TensorDictModuleBase):
         tensordict.set(self.out_keys[0], h.reshape(*lead, -1))
         return tensordict
 
-    @torch.no_grad()
-    def recompute(self, embeddings: torch.Tensor) -> torch.Tensor:
-        """Reference: the model's full causal pass over ``(N, T, d)`` embeddings.
-
-        Returns the belief-layer hidden states ``(N, T, d)`` at positions ``0..T-1``.
-        """
-        return self.sequence(embeddings)
-
     def sequence(self, embeddings: torch.Tensor) -> torch.Tensor:
-        """:meth:`recompute` with autograd: gradients flow to the embeddings (and to the
-        model's parameters where they train), for beliefs trained through the LM."""
+        """The model's full causal pass over ``(N, T, d)`` embeddings: the belief-layer
+        hidden states ``(N, T, d)`` at positions ``0..T-1``.
+
+        What the incremental steps equal (the reference of the tests), and the learner's
+        pass over stored slices: under autograd, gradients flow to the embeddings (and to
+        the model's parameters where they train), for beliefs trained through the LM."""
         return self.family.sequence(self.hf_model, embeddings, self.kernel.layer, self.window)
 
 

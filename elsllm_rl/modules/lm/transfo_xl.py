@@ -1,4 +1,4 @@
-"""TransformerXL (Dai et al. 2019), the seed's and HELM's frozen LM, in the checkpoint layout
+"""TransformerXL (Dai et al. 2019), the paper's and HELM's frozen LM, in the checkpoint layout
 of Hugging Face's ``TransfoXLModel`` (which transformers 5 no longer ships).
 
 Relative positional attention with the ``r_w_bias``/``r_r_bias`` terms, segment memory of
