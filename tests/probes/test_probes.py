@@ -203,34 +203,41 @@ def test_replayed_beliefs_equal_the_belief_transforms():
     torch.testing.assert_close(replay, td["belief"], atol=1e-5, rtol=1e-5)
 
 
-def test_probe_recipe_writes_its_files_and_fails_in_one_line(tmp_path):
+def test_a_probe_study_writes_its_files_and_the_summary_reads_them(tmp_path):
+    from elsllm_rl.probes.report import probe_study, summarize
+
     run_dir = tmp_path / "ppo"
     train(load_config(["agent=ppo", f"run_dir={run_dir}", "env_options={obs_mode: symbolic}", "num_envs=2",
                        "rollout_len=16", "minibatches=2", "epochs=1", "features=16", "progress=false",
                        "total_frames=64"]))
     out = tmp_path / "probe"
-    res = subprocess.run(
-        [sys.executable, "recipes/probe.py", "--env", "DoorKey-5x5", "--envs", "4", "--steps", "40", "--lm", "tiny",
-         "--policy", str(run_dir), "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=600, check=False,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert "behaviour " + str(run_dir) in res.stdout
-    for name in ("probes.csv", "table.md", "heatmap.png", "probe.json"):
+    info = probe_study("DoorKey-5x5", out, {"obs_mode": "symbolic"}, envs=4, steps=40, policy=str(run_dir),
+                       lm="tiny", grid=False, command="recipes/probe.py ...")
+    for name in ("probes.csv", "table.md", "probe.json"):
         assert (out / name).is_file(), name
+    assert not info["heatmap"] and info["policy"] == str(run_dir) and info["frames"] == 160
     table = (out / "table.md").read_text()
     assert "| token (memory-free) |" in table and "| ELSLLM h_t |" in table and "| *chance* |" in table
-    summary = subprocess.run([sys.executable, "recipes/probe.py", "summary", str(out)], cwd=ROOT,
-                             capture_output=True, text=True, timeout=300, check=False)
-    assert summary.returncode == 0 and "| token (memory-free) | " in summary.stdout
-    assert "| best h_t of the beta x layer grid | h_t beta=" in summary.stdout
+    summary = summarize([out])
+    assert "| token (memory-free) | " in summary and "| best h_t of the beta x layer grid | h_t beta=1 last" in summary
+    with pytest.raises(ValueError, match="trained on env=DoorKey-5x5"):
+        probe_study("Unlock", tmp_path / "y", policy=str(run_dir), lm="tiny", envs=2, steps=4)
     bad = subprocess.run([sys.executable, "recipes/probe.py", "--env", "Nope-1x1", "--out", str(tmp_path / "x")],
                          cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "probe.py: error:" in bad.stderr
-    wrong = subprocess.run([sys.executable, "recipes/probe.py", "--env", "Unlock", "--policy", str(run_dir),
-                            "--out", str(tmp_path / "y")], cwd=ROOT, capture_output=True, text=True, timeout=300,
-                           check=False)
-    assert wrong.returncode == 2 and "trained on env=DoorKey-5x5" in wrong.stderr
+
+
+def test_the_heatmap_draws_the_beta_by_layer_grid(tmp_path):
+    from elsllm_rl.probes.features import BELIEF_GRID
+    from elsllm_rl.probes.report import write_heatmap
+
+    def row(feature, score):
+        return {"feature": feature, "target": "agent x", "metric": "R2", "score": score, "chance": 0.0}
+
+    rows = [row(f"h_t beta={b:g} layer=1", 0.1 * i) for i, b in enumerate(BELIEF_GRID["beta"])]
+    rows += [row("ELSLLM h_t" if b == 1.0 else f"h_t beta={b:g} layer=2", 0.5) for b in BELIEF_GRID["beta"]]
+    assert write_heatmap(rows, tmp_path / "map.png", "title", num_layers=2) and (tmp_path / "map.png").is_file()
+    assert not write_heatmap(rows[:2], tmp_path / "none.png", "title", num_layers=2)  # no full grid: nothing drawn
 
 
 @pytest.mark.parametrize("bad", ["procgen:maze"])
