@@ -28,6 +28,7 @@ from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
 from elsllm_rl.analysis.run_cost import cpu_time_line
 from elsllm_rl.experiments.jobs import Job, finished_in, threads_per_job
 from elsllm_rl.run import RunDir, plot_runs, read_metrics
+from elsllm_rl.run.run_dir import path_safe
 
 __all__ = ["grid_jobs", "report_study"]
 
@@ -192,7 +193,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
                            frames_per_iteration=per_iteration.get("RandomMaze"))
         lines += ["![RandomMaze: reward, episode length, success rate](figure5_RandomMaze.png)", ""]
     for env, dirs in sorted(by_env.items()):
-        png = out / f"curves_{env.replace('/', '-').replace(':', '-')}.png"
+        png = out / f"curves_{path_safe(env)}.png"
         plot_runs(dirs, png, title=env)
         lines.append(f"![{env}]({png.name})")
     keys = ("settings", "env_options", "num_envs", "rollout_len", "epochs", "minibatches", "lr", "ent_coef",

@@ -17,12 +17,17 @@ from elsllm_rl.run.episodes import EpisodeLog
 from elsllm_rl.run.loggers import Progress, close_loggers, extra_loggers, log_row
 from elsllm_rl.run.metrics import MetricsWriter
 
-__all__ = ["DEFAULT_ROOT", "RunDir", "RunRecorder", "run_name"]
+__all__ = ["DEFAULT_ROOT", "RunDir", "RunRecorder", "path_safe", "run_name"]
 
 logger = logging.getLogger(__name__)
 
 #: where runs go when the config names no directory
 DEFAULT_ROOT = pathlib.Path("runs")
+
+
+def path_safe(env: str) -> str:
+    """An env id as a file name's part (``procgen:maze`` -> ``procgen-maze``)."""
+    return str(env).replace("/", "-").replace(":", "-")
 
 
 def run_name(agent: str, env: str, seed: int) -> str:
@@ -32,7 +37,7 @@ def run_name(agent: str, env: str, seed: int) -> str:
         >>> run_name("elsllm", "procgen:maze", 2)
         'elsllm_procgen-maze_s2'
     """
-    return f"{agent}_{str(env).replace('/', '-').replace(':', '-')}_s{seed}"
+    return f"{agent}_{path_safe(env)}_s{seed}"
 
 
 class RunDir:

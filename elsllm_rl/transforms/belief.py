@@ -15,6 +15,7 @@ from torchrl.envs.transforms.utils import _get_reset
 from elsllm_rl.modules.hopfield import _check_beta
 from elsllm_rl.modules.jlp import JohnsonLindenstraussProjection
 from elsllm_rl.modules.kebse import make_kebse
+from elsllm_rl.modules.lm.caches import DEFAULT_START_CACHE
 from elsllm_rl.modules.lm.language_model import FrozenLanguageModel
 from elsllm_rl.transforms.token import missing_key_error
 
@@ -89,9 +90,15 @@ class BeliefTransform(Transform):
         seed = kebse_kwargs.get("seed", 0)
         # The LM is built now (it fixes the belief width); the projection once d_in is known.
         self.lm = FrozenLanguageModel(
-            lm, window=window, keep=kebse_kwargs.pop("keep", None), layer=kebse_kwargs.pop("layer", -1),
-            seed=seed, out_keys=["belief"], model=kebse_kwargs.pop("model", None),
-            start_cache=kebse_kwargs.pop("start_cache", 1024), lm_dtype=kebse_kwargs.pop("lm_dtype", "float32"),
+            lm,
+            window=window,
+            keep=kebse_kwargs.pop("keep", None),
+            layer=kebse_kwargs.pop("layer", -1),
+            seed=seed,
+            out_keys=["belief"],
+            model=kebse_kwargs.pop("model", None),
+            start_cache=kebse_kwargs.pop("start_cache", DEFAULT_START_CACHE),
+            lm_dtype=kebse_kwargs.pop("lm_dtype", "float32"),
             device=kebse_kwargs.pop("device", None),
         )
         self.beta = _check_beta(beta)
@@ -183,7 +190,10 @@ class BeliefTransform(Transform):
 
     def _missing_token(self, keys) -> KeyError:
         return missing_key_error(
-            "BeliefTransform", "token", self.in_keys[0], keys,
+            "BeliefTransform",
+            "token",
+            self.in_keys[0],
+            keys,
             "in_keys=[<key>], or append ActionObservationToken() before it",
         )
 

@@ -6,7 +6,11 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["KVCache", "StartCache"]
+__all__ = ["DEFAULT_START_CACHE", "KVCache", "StartCache"]
+
+#: episode-start passes remembered unless told otherwise (every LM, the belief transform and
+#: train.yaml's ``belief_start_cache`` take this): a grid world's first views fit many times over
+DEFAULT_START_CACHE = 1024
 
 
 class KVCache:
@@ -118,7 +122,7 @@ class StartCache:
         size: entries kept (``0``: off).
     """
 
-    def __init__(self, size: int = 0):
+    def __init__(self, size: int = DEFAULT_START_CACHE):
         if size < 0:
             raise ValueError(f"start_cache must be >= 0, got {size}")
         self.size = int(size)

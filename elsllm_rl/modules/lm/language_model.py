@@ -10,6 +10,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from elsllm_rl.device import resolve_device
+from elsllm_rl.modules.lm.caches import DEFAULT_START_CACHE
 from elsllm_rl.modules.lm.decode_linear import cpu_supports_bf16
 from elsllm_rl.modules.lm.families import DEFAULT_WINDOW, family_of
 from elsllm_rl.modules.lm.loading import load_hf_model
@@ -52,7 +53,7 @@ class LanguageModel(TensorDictModuleBase):
         out_keys: ``[belief_key]``, default ``["belief"]``.
         env_index_key: default ``"env_index"``.
         is_init_key: default ``"is_init"``.
-        start_cache: episode-start passes remembered (``0``, the default here: off); see
+        start_cache: episode-start passes remembered (default 1024; ``0``: off); see
             :class:`~elsllm_rl.modules.lm.caches.StartCache`.
         lm_dtype: ``"float32"`` (default), ``"bfloat16"`` or ``"int8"`` linear layers in
             the step (opt-in reduced precision). A bf16 request on a CPU without bf16
@@ -73,7 +74,7 @@ class LanguageModel(TensorDictModuleBase):
         out_keys: list[NestedKey] | None = None,
         env_index_key: NestedKey = "env_index",
         is_init_key: NestedKey = "is_init",
-        start_cache: int = 0,
+        start_cache: int = DEFAULT_START_CACHE,
         lm_dtype: str = "float32",
     ):
         super().__init__()
@@ -210,7 +211,7 @@ class FrozenLanguageModel(LanguageModel):
         env_index_key: NestedKey = "env_index",
         is_init_key: NestedKey = "is_init",
         model: torch.nn.Module | None = None,
-        start_cache: int = 0,
+        start_cache: int = DEFAULT_START_CACHE,
         lm_dtype: str = "float32",
         device: str | torch.device | None = None,
     ):

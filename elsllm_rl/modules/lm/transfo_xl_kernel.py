@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from elsllm_rl.modules.lm.caches import KVCache, StartCache
+from elsllm_rl.modules.lm.caches import DEFAULT_START_CACHE, KVCache, StartCache
 from elsllm_rl.modules.lm.decode_linear import DecodeLinear, check_lm_dtype
 from elsllm_rl.modules.lm.transfo_xl import TransfoXLConfig, TransfoXLModel
 
@@ -107,7 +107,12 @@ class IncrementalTransfoXL:
     """
 
     def __init__(
-        self, weights: TransfoXLWeights, window: int, layer: int = -1, start_cache: int = 0, lm_dtype: str = "float32",
+        self,
+        weights: TransfoXLWeights,
+        window: int,
+        layer: int = -1,
+        start_cache: int = DEFAULT_START_CACHE,
+        lm_dtype: str = "float32",
     ):
         check_lm_dtype(lm_dtype, weights.device)
         if int(window) < 1:
@@ -163,12 +168,14 @@ class IncrementalTransfoXL:
         sinusoids = torch.cat([angles.sin(), angles.cos()], -1)  # (slots, d)
         for blk in self._blocks:
             no_bias = torch.zeros(blk.qkv_w.shape[0], device=weights.device)
-            self._decode_blocks.append((
-                DecodeLinear(blk.qkv_w, no_bias, self.lm_dtype),
-                DecodeLinear(blk.out_w, torch.zeros(blk.out_w.shape[0], device=weights.device), self.lm_dtype),
-                DecodeLinear(blk.fc_w, blk.fc_b, self.lm_dtype),
-                DecodeLinear(blk.proj_w, blk.proj_b, self.lm_dtype),
-            ))
+            self._decode_blocks.append(
+                (
+                    DecodeLinear(blk.qkv_w, no_bias, self.lm_dtype),
+                    DecodeLinear(blk.out_w, torch.zeros(blk.out_w.shape[0], device=weights.device), self.lm_dtype),
+                    DecodeLinear(blk.fc_w, blk.fc_b, self.lm_dtype),
+                    DecodeLinear(blk.proj_w, blk.proj_b, self.lm_dtype),
+                )
+            )
             # r_net of the sinusoid of every distance 0..window, as (H, hd, distance) for one matmul a step
             rel = F.linear(sinusoids, blk.r_net_w).view(self.slots, self.heads, self.head_dim)
             self._position_keys.append(rel.permute(1, 2, 0).contiguous())

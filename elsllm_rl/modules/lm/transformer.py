@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from elsllm_rl.modules.lm.caches import KVCache, StartCache
+from elsllm_rl.modules.lm.caches import DEFAULT_START_CACHE, KVCache, StartCache
 from elsllm_rl.modules.lm.decode_linear import DecodeLinear, check_lm_dtype
 from elsllm_rl.modules.lm.window import WindowSchedule
 
@@ -183,7 +183,7 @@ class IncrementalTransformer:
             final LayerNorm for GPT-2, as Hugging Face's ``last_hidden_state``), ``k`` in
             ``1..num_layers`` the output of block ``k`` (only blocks up to ``k`` run).
         start_cache: remember this many episode-start passes
-            (:class:`~elsllm_rl.modules.lm.caches.StartCache`; ``0``: off).
+            (:class:`~elsllm_rl.modules.lm.caches.StartCache`; ``0``: off; default 1024).
         lm_dtype: precision of the step's linear layers: ``"float32"`` (default, exact),
             ``"bfloat16"`` (bf16 weights and inputs, float32 accumulation; fast only where
             the CPU has bf16 instructions) or ``"int8"`` (int8 weights, dynamic activation
@@ -194,7 +194,7 @@ class IncrementalTransformer:
 
     def __init__(
         self, weights: TransformerWeights, window: int, keep: int | None = None, layer: int = -1,
-        start_cache: int = 0, lm_dtype: str = "float32",
+        start_cache: int = DEFAULT_START_CACHE, lm_dtype: str = "float32",
     ):
         device = weights.position.device
         check_lm_dtype(lm_dtype, device)
