@@ -270,7 +270,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
             "both ablations).",
             note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
-                 "`same_as: elsllm` in recipes/configs/tuned.yaml), so they differ only in the memory path.")
+                 "`same_as: elsllm` in elsllm_rl/run/configs/tuned.yaml), so they differ only in the memory path.")
         # the paper's Figure 8 is curves: how early each variant learns, beside the verdict's final return
         ablations = ["elsllm_train_input", "elsllm_train_llm"]
         rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ablations)
