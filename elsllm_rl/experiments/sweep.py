@@ -162,7 +162,8 @@ def report_sweep(root: str | pathlib.Path, out: str | pathlib.Path, grid_path: s
     lines = [f"# Tuning sweep ({out.name})", "",
              (f"Each agent tries {len(next(iter(grid['grids'].values())))} configurations of "
              f"`elsllm_rl/run/configs/sweep.yaml` on {budget} "
-             f"(DTQN: x{grid.get('frames_scale', {}).get('dtqn', 1.0)} of the frames), seeds {grid['seeds']}, symbolic view. Rule: the configuration with the largest mean area "
+             f"(DTQN: x{grid.get('frames_scale', {}).get('dtqn', 1.0)} of the frames), seeds {grid['seeds']}, "
+             "symbolic view. Rule: the configuration with the largest mean area "
              "under the return curve (AUC: the frame-weighted mean return over the run, `return_auc`) over the tasks "
              "and seeds is the agent's choice. Cells: mean AUC over seeds (each seed's), and the mean final return "
              "(last 20,480 frames)."), "",
