@@ -13,10 +13,11 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
-from elsllm_rl.run import RunDir
+from elsllm_rl.run import RunDir, load_config
+from elsllm_rl.run.config import config_differences
 from elsllm_rl.training.threads import available_cores
 
-__all__ = ["Job", "run_jobs", "threads_per_job"]
+__all__ = ["Job", "finished_in", "run_jobs", "set_aside", "settled", "threads_per_job"]
 
 
 def threads_per_job(jobs: int) -> list[str]:
@@ -41,6 +42,15 @@ class Job:
     run: RunDir
     overrides: tuple[str, ...]
 
+    @classmethod
+    def of_grid(cls, root: str | pathlib.Path, agent: str, env: str, seed: int, total_frames: int,
+                overrides: list[str] = (), parallel: int = 1) -> Job:
+        """The job of one cell of a grid: ``root/<agent>_<env>_s<seed>`` (the run's own
+        overrides first, then the experiment's; each run gets its share of the cores)."""
+        return cls(RunDir.named(root, agent, env, seed),
+                   (f"agent={agent}", f"env={env}", f"seed={seed}", f"total_frames={total_frames}",
+                    *threads_per_job(parallel), *overrides))
+
     def arguments(self) -> list[str]:
         """Its train overrides: a new run in its directory, or the resumption of its checkpoint."""
         where = f"resume={self.run.path}" if self.run.has_checkpoint() else f"run_dir={self.run.path}"
@@ -49,6 +59,19 @@ class Job:
     def command(self) -> list[str]:
         """The process that trains it."""
         return [sys.executable, "-m", "elsllm_rl.training", *self.arguments()]
+
+
+def set_aside(run: RunDir) -> pathlib.Path | None:
+    """Moves a stale run directory to ``<name>.stale`` (``.stale2``, ...) so that its run can
+    start again there; nothing it holds is lost. Returns where it went (``None``: no directory)."""
+    if not run.path.exists():
+        return None
+    target, n = run.path.with_name(run.path.name + ".stale"), 1
+    while target.exists():
+        n += 1
+        target = run.path.with_name(f"{run.path.name}.stale{n}")
+    run.path.rename(target)
+    return target
 
 
 def _say(line: str) -> None:
@@ -107,3 +130,27 @@ def run_jobs(jobs: list[Job], parallel: int, tag: str = "study", in_process: boo
 def finished_in(frames: int, *runs: RunDir | pathlib.Path | None) -> bool:
     """Whether any of ``runs`` (a run directory, or its committed copy) has finished ``frames`` frames."""
     return any(r is not None and RunDir(getattr(r, "path", r)).is_finished(frames) for r in runs)
+
+
+def settled(frames: int, overrides: list[str], *runs: RunDir | pathlib.Path | None) -> tuple[bool, dict]:
+    """Whether one of ``runs`` has finished ``frames`` frames *with the configuration the
+    ``overrides`` make today*; and, when a finished one was made with another, what differs
+    (``{key: (its value, today's)}``: a stale run, to be run again).
+
+    A run finished under settings that have since changed (a new sweep choice, a per-task
+    value that no longer reaches a tuned agent) does not count as done: its result is not
+    what the experiment now asks for.
+    """
+    finished = [RunDir(getattr(r, "path", r)) for r in runs if r is not None and finished_in(frames, r)]
+    if not finished:
+        return False, {}
+    try:
+        today = load_config(list(overrides))
+    except (ValueError, FileNotFoundError):  # the job's own overrides are bad: it runs, and fails saying why
+        return False, {}
+    diff = {}
+    for run in finished:
+        diff = config_differences(run.read_config(), today)
+        if not diff:
+            return True, {}
+    return False, diff

@@ -7,13 +7,13 @@ import pathlib
 import re
 import statistics
 
-from elsllm_rl.experiments.jobs import finished_in
-from elsllm_rl.experiments.specs import DERIVED, EPOCH, EXPERIMENTS, MINIGRID, seeds_for
+from elsllm_rl.experiments.jobs import Job, settled
+from elsllm_rl.experiments.specs import DERIVED, EPOCH, EXPERIMENTS, MINIGRID, SMOKE, seeds_for
 from elsllm_rl.run import RunDir, read_yaml
 from elsllm_rl.run.config import normalise_legacy
 
 __all__ = ["PROCGEN_FALLBACK_FPS", "RESULTS", "RGB_OVER_SYMBOLIC_FPS", "family", "grid_settings", "measured_fps",
-           "obs_mode_of", "plan", "plan_table", "tuned_agents"]
+           "obs_mode_of", "plan", "plan_table", "run_overrides", "tuned_agents"]
 
 #: where the committed results are (relative to the repository root, where the recipes run)
 RESULTS = pathlib.Path("docs") / "results"
@@ -72,6 +72,15 @@ def measured_fps(results: str | pathlib.Path = RESULTS) -> dict[tuple[str, str],
     return {k: statistics.median(v.get(True) or v[False]) for k, v in fps.items()}
 
 
+def run_overrides(budget: str, name: str, agent: str, tuned: set[str], extra: list[str] = ()) -> list[str]:
+    """The train overrides an experiment gives each of ``agent``'s runs at ``budget``: the
+    experiment's own, the settings the grids give the agent (the sweep's where it has chosen
+    them), the smoke budget's tiny configuration, the GPU for the paper's budget, then
+    ``extra`` (the user's word wins)."""
+    return [*EXPERIMENTS[name].overrides, f"settings={grid_settings(agent, tuned)}",
+            *(SMOKE if budget == "smoke" else []), *(["device=auto"] if budget == "paper" else []), *extra]
+
+
 def plan(budget: str, only: list[str]) -> list[tuple[str, str, str, int, int]]:
     """``(experiment, env, agent, seed, frames)`` of every run the experiments need."""
     runs = []
@@ -111,9 +120,13 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
             return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
         return symbolic
 
+    tuned = tuned_agents()
+
     def finished(exp: str, agent: str, env: str, seed: int, frames: int) -> bool:
-        return finished_in(frames, *(RunDir.named(base / exp, agent, env, seed) for base in (root, out)
-                                     if base is not None))
+        """Finished with the configuration the plan makes today (a stale run is left to do)."""
+        job = Job.of_grid(root or pathlib.Path("."), agent, env, seed, frames, run_overrides(budget, exp, agent, tuned))
+        runs = (RunDir.named(base / exp, agent, env, seed) for base in (root, out) if base is not None)
+        return settled(frames, job.overrides, *runs)[0]
 
     total_s = left_s = 0.0
     lines.append(f"reproduce --budget {budget}: {', '.join(only)}")

@@ -11,7 +11,7 @@ import torch
 from elsllm_rl.analysis.run_evaluation import evaluate_run
 from elsllm_rl.analysis.statistics import pool_value_errors
 from elsllm_rl.experiments.jobs import Job, finished_in, run_jobs
-from elsllm_rl.experiments.plan import RESULTS, grid_settings, tuned_agents
+from elsllm_rl.experiments.plan import RESULTS, run_overrides, tuned_agents
 from elsllm_rl.experiments.report import write_report
 from elsllm_rl.experiments.specs import (
     BUDGETS,
@@ -20,7 +20,6 @@ from elsllm_rl.experiments.specs import (
     PAPER_CLAIMS,
     RANDOM_EPISODES,
     RANDOM_SEED,
-    SMOKE,
     TABLE2_AGENTS,
     seeds_for,
 )
@@ -67,11 +66,8 @@ def experiment_jobs(budget: str, only: list[str], root: pathlib.Path, out: pathl
         for env in exp.envs[budget]:
             for seed in seeds_for(budget):
                 for agent in exp.agents:
-                    overrides = [*exp.overrides, f"settings={grid_settings(agent, tuned)}",
-                                 *(SMOKE if budget == "smoke" else []), *(["device=auto"] if budget == "paper" else []),
-                                 *extra]
                     jobs += grid_jobs([env], [agent], [seed], exp.frames_for(env, budget, agent), root / name,
-                                      overrides, parallel, results=out / name)
+                                      run_overrides(budget, name, agent, tuned, extra), parallel, results=out / name)
     return jobs
 
 

@@ -26,8 +26,8 @@ from elsllm_rl.analysis import (
 )
 from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
 from elsllm_rl.analysis.run_cost import cpu_time_line
-from elsllm_rl.experiments.jobs import Job, finished_in, threads_per_job
-from elsllm_rl.run import RunDir, plot_runs, read_metrics
+from elsllm_rl.experiments.jobs import Job, finished_in, set_aside, settled
+from elsllm_rl.run import plot_runs, read_metrics
 from elsllm_rl.run.run_dir import path_safe
 
 __all__ = ["grid_jobs", "report_study"]
@@ -38,6 +38,11 @@ logger = logging.getLogger(__name__)
 def grid_jobs(envs: list[str], agents: list[str], seeds: list[int], total_frames: int, root: str | pathlib.Path,
               overrides: list[str] = (), parallel: int = 1, results: str | pathlib.Path | None = None) -> list[Job]:
     """The job of every run of the grid still to do, in grid order (env, seed, agent).
+
+    A run is done when it has finished its budget, here or in ``results``, with the
+    configuration its overrides make today (:func:`~elsllm_rl.experiments.jobs.settled`);
+    one finished with other settings is stale: it runs again (a stale run directory under
+    ``root`` is kept aside as ``<name>.stale``).
 
     Args:
         envs, agents, seeds: the grid.
@@ -51,14 +56,20 @@ def grid_jobs(envs: list[str], agents: list[str], seeds: list[int], total_frames
     for env in envs:
         for seed in seeds:
             for agent in agents:
-                run = RunDir.named(root, agent, env, seed)
+                job = Job.of_grid(root, agent, env, seed, total_frames, overrides, parallel)
+                run = job.run
                 # done here, or done in an earlier session and its files committed by a report
                 committed = pathlib.Path(results) / run.path.name if results else None
-                if finished_in(total_frames, run, committed):
+                done, stale = settled(total_frames, job.overrides, run, committed)
+                if done:
                     logger.info("done already: %s", run.path)
                     continue
-                jobs.append(Job(run, (f"agent={agent}", f"env={env}", f"seed={seed}", f"total_frames={total_frames}",
-                                      *threads_per_job(parallel), *overrides)))
+                if stale:
+                    changed = ", ".join(f"{key} {old!r} -> {new!r}" for key, (old, new) in stale.items())
+                    logger.warning("%s was trained with other settings (%s): it runs again", run.path, changed)
+                    if finished_in(total_frames, run) and (moved := set_aside(run)) is not None:
+                        logger.warning("the stale run directory is kept as %s", moved)
+                jobs.append(job)
     return jobs
 
 

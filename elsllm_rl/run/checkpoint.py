@@ -9,7 +9,7 @@ import random
 import numpy as np
 import torch
 
-from elsllm_rl.run.config import ConfigMismatchError, config_fingerprint, default_config
+from elsllm_rl.run.config import ConfigMismatchError, config_differences
 
 __all__ = ["CHECKPOINT_NAME", "ConfigMismatchError", "load_checkpoint", "rng_states", "save_checkpoint",
            "set_rng_states", "write_json"]
@@ -58,15 +58,9 @@ def load_checkpoint(run_dir: pathlib.Path, cfg: dict | None = None) -> dict:
     state = torch.load(path, weights_only=False, map_location="cpu")  # a GPU run resumes anywhere
     if cfg is None:
         return state
-    saved, now = config_fingerprint(state["config"]), config_fingerprint(cfg)
-    # A key the checkpoint predates matches when the run keeps its default value.
-    defaults = default_config()
-    for key in set(now) - set(saved):
-        if key in defaults:
-            saved[key] = defaults[key]
-    diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+    diff = config_differences(state["config"], cfg)
     if diff:
-        details = ", ".join(f"{k}: checkpoint {saved.get(k)!r} vs now {now.get(k)!r}" for k in diff)
+        details = ", ".join(f"{k}: checkpoint {a!r} vs now {b!r}" for k, (a, b) in diff.items())
         raise ConfigMismatchError(f"checkpoint in {str(run_dir)!r} is from another config ({details})")
     return state
 

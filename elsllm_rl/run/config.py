@@ -360,3 +360,26 @@ def _validate_collector(cfg: dict) -> None:
 def config_fingerprint(cfg: dict) -> dict:
     """The part of a config a checkpoint must match to be resumed."""
     return {k: v for k, v in sorted(normalise_legacy(cfg).items()) if k not in RUN_ONLY_KEYS}
+
+
+def config_differences(saved: dict, now: dict) -> dict[str, tuple]:
+    """``{key: (saved value, now value)}`` where two configs make different runs.
+
+    Run-only keys are left out; a key one of them predates counts at its ``train.yaml``
+    default, and a key ``train.yaml`` no longer has is ignored (it changes nothing today);
+    values written under old names are read under the new ones.
+
+    Examples:
+        >>> config_differences({"lr": 1e-3, "total_frames": 5}, {"lr": 1e-3, "total_frames": 9})
+        {}
+        >>> config_differences({"lr": 1e-3}, {"lr": 2e-3})
+        {'lr': (0.001, 0.002)}
+    """
+    defaults = default_config()
+    a, b = config_fingerprint(saved), config_fingerprint(now)
+    out = {}
+    for key in sorted((set(a) | set(b)) & set(defaults)):
+        va, vb = a.get(key, defaults[key]), b.get(key, defaults[key])
+        if va != vb:
+            out[key] = (va, vb)
+    return out
