@@ -145,9 +145,11 @@ def _parse_overrides(overrides: Sequence[str], known: dict) -> dict:
 def load_config(overrides: Sequence[str] = (), config_dir: str | pathlib.Path | None = None) -> dict:
     """Builds a run's configuration.
 
-    A new run: ``train.yaml`` < the env's ``tasks.yaml`` entry < (with ``settings=tuned``)
-    the agent's ``tuned.yaml`` entry for the env's family, the tuning sweep's choice <
-    ``overrides`` (``key=value`` strings, values parsed as YAML). With ``resume=<run dir>``:
+    A new run: ``train.yaml`` < the task's budget (``tasks.yaml``) < its settings < ``overrides``
+    (``key=value`` strings, values parsed as YAML). The settings are HELM's per-task ones
+    (``settings=per_task``, ``tasks.yaml``) or, with ``settings=tuned``, the agent's
+    ``tuned.yaml`` entry for the env's family, the tuning sweep's choice, in their place: a
+    tuned agent takes no per-task value the sweep did not try. With ``resume=<run dir>``:
     the run's own ``config.json`` < ``overrides``, which may change only the run-only keys
     (:data:`RUN_ONLY_KEYS`: the budget, workers, logging, where it runs) or repeat a value
     the run already has. An unknown key, a malformed override or a bad value raises
@@ -175,15 +177,15 @@ def load_config(overrides: Sequence[str] = (), config_dir: str | pathlib.Path | 
     env_id = parsed.get("env", cfg["env"])
     short = resolve_env_id(str(env_id)).short_name
     tasks = read_yaml("tasks.yaml", config_dir)
-    for key, value in (tasks.get(short) or {}).items():
-        if key not in cfg:
-            raise ValueError(f"tasks.yaml sets unknown key {key!r} for {short}")
-        cfg[key] = value
-    if parsed.get("settings", cfg["settings"]) == "tuned":
+    if parsed.get("settings", cfg["settings"]) == "tuned":  # the sweep's choice, and no per-task value
         agent = parsed.get("agent", cfg["agent"])
-        for key, value in tuned_settings(agent, str(env_id), config_dir).items():
+        chosen = ("tuned.yaml", agent, tuned_settings(agent, str(env_id), config_dir))
+    else:
+        chosen = ("tasks.yaml", short, (tasks.get("per_task") or {}).get(short) or {})
+    for source, name, values in (("tasks.yaml", short, (tasks.get("budgets") or {}).get(short) or {}), chosen):
+        for key, value in values.items():
             if key not in cfg:
-                raise ValueError(f"tuned.yaml sets unknown key {key!r} for {agent}")
+                raise ValueError(f"{source} sets unknown key {key!r} for {name}")
             cfg[key] = value
     cfg.update(parsed)
     validate(cfg)

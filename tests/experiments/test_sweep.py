@@ -59,3 +59,16 @@ def test_the_shipped_sweep_loads_and_every_ppo_agent_tries_the_same_grid_size():
     grid = load_grid()
     sizes = {agent: len(configs) for agent, configs in grid["grids"].items() if agent != "dtqn"}
     assert len(set(sizes.values())) == 1
+
+
+def test_the_rule_keeps_the_incumbent_unless_the_best_beats_it_beyond_the_seed_noise():
+    from elsllm_rl.experiments.sweep import choose
+
+    noisy = {"a": {"t1": [0.4, 0.6], "t2": [0.3, 0.5]}, "b": {"t1": [0.45, 0.65], "t2": [0.35, 0.55]}}
+    kept = choose(noisy, incumbent="a")
+    assert (kept.best, kept.configuration, kept.changed) == ("b", "a", False)
+    assert kept.seed_sd == pytest.approx(0.1414, abs=1e-4) and kept.margin == pytest.approx(0.2, abs=1e-4)
+    clear = {"a": {"t1": [0.40, 0.42], "t2": [0.30, 0.32]}, "b": {"t1": [0.80, 0.82], "t2": [0.70, 0.72]}}
+    adopted = choose(clear, incumbent="a")
+    assert (adopted.configuration, adopted.changed) == ("b", True) and adopted.difference == pytest.approx(0.4)
+    assert choose(noisy).configuration == "b"  # no incumbent: the best
