@@ -52,3 +52,13 @@ def test_legacy_values_of_committed_runs_read_under_their_new_names(tmp_path):
     (run / "config.json").write_text(json.dumps(saved))
     cfg = load_config([f"resume={run}"])
     assert (cfg["settings"], cfg["jlp_scale"]) == ("per_task", "paper")
+
+
+def test_a_tuned_agent_takes_no_per_task_value_the_sweep_did_not_try():
+    per_task = load_config(["agent=ppo", "env=RedBlueDoors-6x6"])
+    tuned = load_config(["agent=ppo", "env=RedBlueDoors-6x6", "settings=tuned"])
+    assert per_task["ent_coef_final"] == 0.0  # HELM's entropy decay on RedBlueDoors
+    assert tuned["ent_coef_final"] is None and tuned["lr"] == tuned_settings("ppo", "RedBlueDoors-6x6")["lr"]
+    dtqn = load_config(["agent=dtqn", "env=DoorKey-5x5", "settings=tuned"])
+    assert dtqn["rollout_len"] == load_config([])["rollout_len"]  # not HELM's DoorKey-5x5 rollout of 32
+    assert load_config(["agent=ppo", "env=procgen:maze", "settings=tuned"])["total_frames"] == 25_000_000  # budgets stay
