@@ -7,7 +7,7 @@ import shutil
 import pytest
 import yaml
 
-from elsllm_rl.run import ConfigMismatchError, config_dir, load_config
+from elsllm_rl.run import ConfigMismatchError, config_dir, default_config, load_config
 from elsllm_rl.run.config import normalise_legacy, tuned_settings
 from elsllm_rl.training import train
 
@@ -60,5 +60,5 @@ def test_a_tuned_agent_takes_no_per_task_value_the_sweep_did_not_try():
     assert per_task["ent_coef_final"] == 0.0  # HELM's entropy decay on RedBlueDoors
     assert tuned["ent_coef_final"] is None and tuned["lr"] == tuned_settings("ppo", "RedBlueDoors-6x6")["lr"]
     dtqn = load_config(["agent=dtqn", "env=DoorKey-5x5", "settings=tuned"])
-    assert dtqn["rollout_len"] == load_config([])["rollout_len"]  # not HELM's DoorKey-5x5 rollout of 32
+    assert dtqn["rollout_len"] == default_config()["rollout_len"] != 32  # not HELM's DoorKey-5x5 rollout
     assert load_config(["agent=ppo", "env=procgen:maze", "settings=tuned"])["total_frames"] == 25_000_000  # budgets stay
