@@ -9,8 +9,9 @@ from elsllm_rl.transforms.belief import BeliefTransform
 __all__ = ["build", "env_transforms"]
 
 
-def env_transforms(cfg) -> list[Transform]:
-    """The frozen belief of ``concat(onehot(a_{t-1}), o_t)`` tokens (the paper's KEBSE)."""
+def env_transforms(cfg, **options) -> list[Transform]:
+    """The frozen belief of ``concat(onehot(a_{t-1}), o_t)`` tokens (the paper's KEBSE);
+    ``options``: further :class:`~elsllm_rl.transforms.BeliefTransform` options (the controls')."""
     return [
         BeliefTransform(
             lm=cfg.lm,
@@ -25,6 +26,7 @@ def env_transforms(cfg) -> list[Transform]:
             start_cache=cfg.belief_start_cache,
             lm_dtype=cfg.lm_dtype,
             device=getattr(cfg, "device", None),
+            **options,
         )
     ]
 

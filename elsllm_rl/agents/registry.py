@@ -1,7 +1,7 @@
 """The agents ``agent=`` can name, by name."""
 from __future__ import annotations
 
-from elsllm_rl.agents import ablations, dtqn, elsllm, helm, lstm_ppo, ppo
+from elsllm_rl.agents import ablations, controls, dtqn, elsllm, helm, lstm_ppo, ppo
 from elsllm_rl.agents.base import Agent
 
 __all__ = ["AGENTS", "get_agent"]
@@ -22,6 +22,10 @@ AGENTS: dict[str, Agent] = {
         Agent("elsllm_train_llm", ablations.env_transforms, ablations.build_train_llm,
               "ablation: JLP into a randomly initialised LM trained from scratch (no MHN)", uses_lm=True,
               validate=ablations.validate),
+        Agent("elsllm_random_lm", controls.random_lm_transforms, controls.build,
+              "control: ELSLLM with the frozen LM's weights re-initialised (the same retrieval)", uses_lm=True),
+        Agent("elsllm_zero_belief", controls.zero_belief_transforms, controls.build,
+              "control: ELSLLM's network with a belief of zeros (no memory)", uses_lm=True),
         Agent("dtqn", dtqn.env_transforms, dtqn.build, "transformer over the last K observations, Q-learning",
               loop="dqn", validate=dtqn.validate),
     )

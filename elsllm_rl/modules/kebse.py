@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 
+import torch
 from tensordict.nn import TensorDictSequential
 from tensordict.utils import NestedKey
 
@@ -28,6 +29,7 @@ def make_kebse(
     chunk_size: int | None = None,
     retrieval_cache: int = 0,
     seed: int = 0,
+    patterns: torch.Tensor | None = None,
     in_key: NestedKey = "token",
     out_key: NestedKey = "belief",
 ) -> TensorDictSequential:
@@ -54,6 +56,8 @@ def make_kebse(
         chunk_size: vocabulary chunking of the retrieval (``None``: automatic).
         retrieval_cache: remember this many distinct tokens' retrievals (``0``: off).
         seed: seed of ``P`` (and of the tiny LM's initialisation).
+        patterns: the Hopfield patterns ``E`` (``(|V|, d_emb)``); default the LM's own
+            input-embedding matrix (a random-weight LM retrieves over the pre-trained one's).
         in_key: the token key.
         out_key: the belief key.
 
@@ -75,7 +79,7 @@ def make_kebse(
     if fold == "auto":
         fold = token_dim < lm.width
     mhn = HopfieldRetrieval(
-        lm.input_embeddings,
+        lm.input_embeddings if patterns is None else patterns.to(lm.device),
         beta,
         similarity=similarity,
         projection=jlp if fold else None,

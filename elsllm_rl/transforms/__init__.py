@@ -4,5 +4,6 @@ from __future__ import annotations
 from elsllm_rl.transforms.belief import BeliefTransform
 from elsllm_rl.transforms.episode_statistics import EpisodeStatistics
 from elsllm_rl.transforms.token import ActionObservationToken
+from elsllm_rl.transforms.zero_belief import ZeroBelief
 
-__all__ = ["ActionObservationToken", "BeliefTransform", "EpisodeStatistics"]
+__all__ = ["ActionObservationToken", "BeliefTransform", "EpisodeStatistics", "ZeroBelief"]

@@ -17,6 +17,7 @@ from elsllm_rl.modules.jlp import JohnsonLindenstraussProjection
 from elsllm_rl.modules.kebse import make_kebse
 from elsllm_rl.modules.lm.caches import DEFAULT_START_CACHE
 from elsllm_rl.modules.lm.language_model import FrozenLanguageModel
+from elsllm_rl.modules.lm.loading import build_random_lm
 from elsllm_rl.transforms.token import missing_key_error
 
 __all__ = ["BeliefTransform"]
@@ -46,9 +47,11 @@ class BeliefTransform(Transform):
         token_dim: ``d_a + d_o``; read from the parent's spec when ``None``.
         **kebse_kwargs: the other options of :func:`~elsllm_rl.modules.make_kebse`
             (``keep``, ``layer``, ``jlp_scale``, ``similarity``, ``fold``, ``top_k``,
-            ``chunk_size``, ``retrieval_cache``, ``seed``) and of the LM (``model``: a model
-            of ``lm``'s architecture to run frozen instead of ``lm``'s weights, ``start_cache``,
-            ``lm_dtype``, ``device``). ``retrieval_cache`` defaults to 16384 here: the retrieval of
+            ``chunk_size``, ``retrieval_cache``, ``seed``) and of the LM (``random_weights``:
+            a seed, to run ``lm``'s architecture frozen with weights re-initialised by the
+            model's own initialisation under that seed while the retrieval keeps ``lm``'s
+            pre-trained vocabulary, the random-LM control; ``start_cache``, ``lm_dtype``,
+            ``device``). ``retrieval_cache`` defaults to 16384 here: the retrieval of
             a token seen before is looked up, not recomputed; ``start_cache`` to 1024: the
             LM pass of an episode's first token seen before is looked up too, so a reset
             of a few envs rarely costs a pass over the LM's weights. ``device`` (default the
@@ -82,12 +85,18 @@ class BeliefTransform(Transform):
             raise ValueError(f"BeliefTransform takes one in_key and one out_key, got {in_keys}, {out_keys}")
         super().__init__(in_keys=in_keys, out_keys=out_keys)
         allowed = {"keep", "layer", "jlp_scale", "similarity", "fold", "top_k", "chunk_size", "retrieval_cache", "seed",
-                   "start_cache", "lm_dtype", "device", "model"}
+                   "start_cache", "lm_dtype", "device", "random_weights"}
         unknown = sorted(set(kebse_kwargs) - allowed)
         if unknown:
             raise TypeError(f"BeliefTransform got unknown option(s) {unknown}; accepted: {sorted(allowed)}")
         kebse_kwargs.setdefault("retrieval_cache", 16384)
         seed = kebse_kwargs.get("seed", 0)
+        random_weights = kebse_kwargs.pop("random_weights", None)
+        model = None
+        if random_weights is not None:  # lm's architecture, re-initialised; the retrieval keeps lm's vocabulary
+            pretrained = FrozenLanguageModel(lm, window=window, start_cache=0)
+            kebse_kwargs["patterns"] = pretrained.input_embeddings
+            model = build_random_lm(lm, seed=int(random_weights))
         # The LM is built now (it fixes the belief width); the projection once d_in is known.
         self.lm = FrozenLanguageModel(
             lm,
@@ -96,7 +105,7 @@ class BeliefTransform(Transform):
             layer=kebse_kwargs.pop("layer", -1),
             seed=seed,
             out_keys=["belief"],
-            model=kebse_kwargs.pop("model", None),
+            model=model,
             start_cache=kebse_kwargs.pop("start_cache", DEFAULT_START_CACHE),
             lm_dtype=kebse_kwargs.pop("lm_dtype", "float32"),
             device=kebse_kwargs.pop("device", None),

@@ -61,4 +61,5 @@ def test_a_tuned_agent_takes_no_per_task_value_the_sweep_did_not_try():
     assert tuned["ent_coef_final"] is None and tuned["lr"] == tuned_settings("ppo", "RedBlueDoors-6x6")["lr"]
     dtqn = load_config(["agent=dtqn", "env=DoorKey-5x5", "settings=tuned"])
     assert dtqn["rollout_len"] == default_config()["rollout_len"] != 32  # not HELM's DoorKey-5x5 rollout
-    assert load_config(["agent=ppo", "env=procgen:maze", "settings=tuned"])["total_frames"] == 25_000_000  # budgets stay
+    procgen = load_config(["agent=ppo", "env=procgen:maze", "settings=tuned"])
+    assert procgen["total_frames"] == 25_000_000  # the budgets stay

@@ -53,6 +53,7 @@ lm_layer: -1             # the LM hidden state used as belief: -1 the last, k in
 jlp_scale: paper         # paper: variance (d_a+d_o)/d_emb (the ELSLLM paper's) | jl: 1/d_emb
 similarity: dot          # dot (the paper) | cosine
 kebse_seed: 0            # seed of the projection P
+random_lm_seed: 1        # elsllm_random_lm: seed of the LM's re-initialised weights
 belief_start_cache: 1024 # episode-start LM passes remembered (0: off); same function, a reset skips the LM on a hit
 lm_dtype: float32        # float32 | bfloat16 | int8: the frozen LM's step linears (opt-in reduced precision, docs/benchmarks.md)
 

@@ -68,3 +68,9 @@ elsllm_train_input:
   same_as: elsllm
 elsllm_train_llm:
   same_as: elsllm
+# Not swept either: the controls of "what pre-training buys" take ELSLLM's choice, so that each
+# differs from it in one thing (the LM's weights; the belief itself).
+elsllm_random_lm:
+  same_as: elsllm
+elsllm_zero_belief:
+  same_as: elsllm
