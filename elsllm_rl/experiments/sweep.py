@@ -19,6 +19,7 @@ from elsllm_rl.agents import get_agent
 from elsllm_rl.analysis import return_auc, training_seconds
 from elsllm_rl.analysis.run_cost import cpu_time_line
 from elsllm_rl.experiments.jobs import Job, finished_in, threads_per_job
+from elsllm_rl.experiments.specs import MINIGRID
 from elsllm_rl.run import RunDir, config_dir, read_metrics
 
 __all__ = [
@@ -186,23 +187,31 @@ def incumbents(tuned_path: pathlib.Path, family: str) -> dict[str, str]:
     return out
 
 
-def apply_choices(chosen: dict, family: str, tuned_path: pathlib.Path) -> None:
-    """Writes each agent's choice into ``tuned_path`` (a ``tuned.yaml``) for the task ``family``."""
+def apply_choices(chosen: dict, family: str, tuned_path: pathlib.Path) -> bool:
+    """Writes each agent's choice into ``tuned_path`` (a ``tuned.yaml``) for the task ``family``;
+    the file is left as it is (its comments with it) when no choice changed. Returns whether it
+    was written."""
     tuned = (yaml.safe_load(tuned_path.read_text()) or {}) if tuned_path.is_file() else {}
+    changed = False
     for agent, choice in chosen.items():
         entry = tuned.get(agent) or {}
         if "same_as" in entry:
             raise ValueError(f"{tuned_path}: {agent!r} takes another agent's choice (same_as); it was not swept")
-        entry[family] = choice
-        tuned[agent] = entry
-    header = (
-        "# The tuning sweep's choice per agent and task family (written by recipes/study.py sweep\n"
-        "# report --apply; a run takes its agent's entry for its env's family with settings=tuned).\n"
-        "# Sweep: docs/results/sweep. `same_as: <agent>` takes that agent's entries; a family entry\n"
-        "# `same_as: <family>` takes that family's choice, untuned there.\n"
-    )
+        if entry.get(family) != choice:
+            entry[family] = choice
+            tuned[agent] = entry
+            changed = True
+    if not changed and tuned_path.is_file():
+        logger.info("the choices of %s are those of %s already: left as it is", ", ".join(chosen) or "no agent",
+                    tuned_path)
+        return False
+    header = ("# The tuning sweep's choice per agent and task family (written by recipes/study.py sweep\n"
+              "# report --apply; a run takes its agent's entry for its env's family with settings=tuned).\n"
+              "# Sweep: docs/results/sweep. `same_as: <agent>` takes that agent's entries; a family entry\n"
+              "# `same_as: <family>` takes that family's choice, untuned there.\n")
     tuned_path.write_text(header + yaml.safe_dump(tuned, sort_keys=False))
     logger.info("applied the choices of %s to %s", ", ".join(chosen) or "no agent", tuned_path)
+    return True
 
 
 def report_sweep(
@@ -266,11 +275,13 @@ def report_sweep(
                     shutil.copy(run_dir / f, dest / f)
     tasks = list(grid["tasks"])
     budget = ", ".join(f"{t} {grid['tasks'][t]:,} frames" for t in tasks)
+    sizes = ", ".join(f"{a} {len(c)}" for a, c in grid["grids"].items())
+    overlap = [t for t in tasks if t in MINIGRID]
     lines = [
         f"# Tuning sweep ({out.name})",
         "",
         (
-            f"Each agent tries {len(next(iter(grid['grids'].values())))} configurations of "
+            f"Each agent tries the configurations of its grid ({sizes}) in "
             f"`elsllm_rl/run/configs/sweep.yaml` on {budget} "
             f"(DTQN: x{grid.get('frames_scale', {}).get('dtqn', 1.0)} of the frames), seeds {grid['seeds']}, "
             "symbolic view. Rule: the configuration with the largest mean area "
@@ -348,8 +359,13 @@ def report_sweep(
                 f"{d.seed_sd:.3f} | {d.configuration}: {verdict} |"
             )
     lines += ["", cpu_time_line("CPU time of the finished runs", seconds)]
+    if overlap:
+        lines += ["", (f"The sweep's tasks ({', '.join(overlap)}) are also test tasks of Figure 6: every agent is "
+                       "tuned on them alike, and its results there are not out-of-sample.")]
     if missing:
-        lines += ["", f"Not finished yet ({len(missing)} runs): agents without a complete grid have no choice."]
+        waiting = sorted({pathlib.Path(m).relative_to(root).parts[0] for m in missing})
+        lines += ["", (f"Not finished yet ({len(missing)} runs, of {', '.join(waiting)}): an agent without a complete "
+                       "grid gets no new choice here and keeps its incumbent in `tuned.yaml`.")]
     lines += ["", "![AUC per configuration](sweep.png)"]
     lines += [
         "",

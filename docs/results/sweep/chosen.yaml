@@ -7,16 +7,6 @@ ppo:
     lr: 0.0007
     gae_lambda: 0.95
     ent_coef: 0.01
-lstm_ppo:
-  configuration: common_32envs
-  settings:
-    rollout_len: 64
-    epochs: 4
-    minibatches: 8
-    lr: 0.00025
-    gae_lambda: 0.95
-    ent_coef: 0.01
-    num_envs: 32
 elsllm:
   configuration: common_lr7e-4
   settings:

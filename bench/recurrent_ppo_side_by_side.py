@@ -1,0 +1,227 @@
+"""Our LSTM-PPO beside SB3-contrib's RecurrentPPO: the same env, observation scaling,
+settings, frames and seeds; one curve PNG and a table of final returns (issue 48).
+
+    .venv/bin/pip install --no-deps "sb3-contrib==2.9.2" "stable-baselines3==2.9.2"   # the peer (the `peer` extra)
+    .venv/bin/python bench/recurrent_ppo_side_by_side.py run --seeds 0 1 2 3 4 --jobs 2
+    .venv/bin/python bench/recurrent_ppo_side_by_side.py report
+
+The setting: MiniGrid-Unlock, the 7x7 symbolic view scaled to [0, 1] by its true ranges
+(object / 10, colour / 5, state / 2: both sides see the same numbers), 32 envs x 64 steps,
+lr 2.5e-4, 4 epochs x 8 minibatches (minibatches of 256 steps), gamma 0.99, GAE 0.95, clip
+0.2, entropy 0.01, value 0.5, gradient norm 0.5, 600k frames: LSTM-PPO's tuned settings,
+the ones its Figure 6 cells ran at. SB3's RecurrentPPO("MlpLstmPolicy") keeps its own
+defaults otherwise (an LSTM of 256 for the actor and one for the critic, pi/vf [64, 64]).
+
+Each run writes a run directory under --root (``sb3_recurrent_ppo_Unlock_s<seed>`` in our
+metrics.csv / summary.json layout: one row per 2,048-frame rollout, the final-window figure
+of the last 20,480 frames; ours: a run of recipes/train.py). ``report`` copies them under
+docs/results/lstm_ppo_vs_sb3/, draws curves.png and writes README.md with the final returns,
+mean over seeds, and the difference by the project's verdict rule.
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "results" / "lstm_ppo_vs_sb3"
+FRAMES = 600_000
+ENVS, STEPS, EPOCHS, MINIBATCHES = 32, 64, 4, 8
+SETTINGS = dict(learning_rate=2.5e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.01, vf_coef=0.5,
+                max_grad_norm=0.5)
+OURS = ["agent=lstm_ppo", "env=Unlock", "env_options={obs_mode: symbolic}", f"num_envs={ENVS}",
+        f"rollout_len={STEPS}", f"epochs={EPOCHS}", f"minibatches={MINIBATCHES}", "lr=2.5e-4", "gamma=0.99",
+        "gae_lambda=0.95", "clip_eps=0.2", "ent_coef=0.01", "vf_coef=0.5", "max_grad_norm=0.5",
+        f"total_frames={FRAMES}", "progress=false"]
+
+
+def make_sb3_env(seed: int):
+    """Unlock's symbolic view scaled by its true ranges, as a gymnasium env (SB3's side)."""
+    import gymnasium as gym
+    import minigrid  # noqa: F401  (registers the MiniGrid envs)
+    import numpy as np
+    from minigrid.wrappers import ImgObsWrapper
+
+    from elsllm_rl.envs.minigrid import minigrid_observation_range
+
+    _, high = minigrid_observation_range("symbolic")
+
+    class Scaled(gym.ObservationWrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.observation_space = gym.spaces.Box(0.0, 1.0, env.observation_space.shape, np.float32)
+
+        def observation(self, obs):
+            return (obs / high).astype(np.float32)
+
+    env = Scaled(ImgObsWrapper(gym.make("MiniGrid-Unlock-v0")))
+    env.reset(seed=seed)
+    return env
+
+
+def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
+    """SB3-contrib's RecurrentPPO on Unlock; metrics.csv and summary.json in our layout."""
+    import torch
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from elsllm_rl.run import EpisodeLog
+    from elsllm_rl.run.checkpoint import write_json
+    from elsllm_rl.run.metrics import MetricsWriter
+
+    torch.set_num_threads(threads)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    venv = DummyVecEnv([lambda i=i: Monitor(make_sb3_env(seed * 1000 + i)) for i in range(ENVS)])
+    log, writer = EpisodeLog(), MetricsWriter(run_dir / "metrics.csv", None)
+
+    class Record(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.returns, self.lengths, self.t0, self.iteration = [], [], time.perf_counter(), 0
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    self.returns.append(float(info["episode"]["r"]))
+                    self.lengths.append(float(info["episode"]["l"]))
+            return True
+
+        def _on_rollout_end(self) -> None:
+            self.iteration += 1
+            frames = self.num_timesteps
+            n = len(self.returns)
+            log.add(frames, {"episode_return": torch.tensor(self.returns),
+                             "episode_length": torch.tensor(self.lengths),
+                             "episode_success": torch.tensor([float(r > 0) for r in self.returns])})
+            now = time.perf_counter()
+            writer.write({"iteration": self.iteration, "frames": frames, "fps": ENVS * STEPS / (now - self.t0),
+                          "episode_return": sum(self.returns) / n if n else "",
+                          "episode_length": sum(self.lengths) / n if n else "",
+                          "success_rate": sum(r > 0 for r in self.returns) / n if n else "", "episodes": n,
+                          "time_collect": now - self.t0, "time_update": 0.0})
+            self.returns, self.lengths, self.t0 = [], [], now
+
+    model = RecurrentPPO("MlpLstmPolicy", venv, n_steps=STEPS, batch_size=ENVS * STEPS // MINIBATCHES,
+                         n_epochs=EPOCHS, seed=seed, verbose=0, device="cpu", **SETTINGS)
+    model.learn(total_timesteps=FRAMES, callback=Record())
+    writer.close()
+    config = {"agent": "sb3_recurrent_ppo", "env": "Unlock", "seed": seed, "peer": "sb3-contrib 2.9.2",
+              "policy": "MlpLstmPolicy", "n_envs": ENVS, "n_steps": STEPS, "n_epochs": EPOCHS,
+              "batch_size": ENVS * STEPS // MINIBATCHES, **SETTINGS}
+    write_json(run_dir / "config.json", config)
+    write_json(run_dir / "summary.json", {"agent": "sb3_recurrent_ppo", "env": "Unlock", "seed": seed,
+                                          "frames": int(model.num_timesteps), "final_window": 20480,
+                                          **log.final(int(model.num_timesteps), 20480), "run_dir": str(run_dir)})
+
+
+def _job(kind: str, seed: int, root: pathlib.Path, threads: int) -> int:
+    run_dir = root / (f"sb3_recurrent_ppo_Unlock_s{seed}" if kind == "sb3" else f"lstm_ppo_Unlock_s{seed}")
+    summary = run_dir / "summary.json"
+    if summary.is_file() and json.loads(summary.read_text())["frames"] >= FRAMES:
+        print(f"done already: {run_dir}", flush=True)
+        return 0
+    if kind == "sb3":
+        cmd = [sys.executable, __file__, "one-sb3", str(seed), str(run_dir), str(threads)]
+    else:
+        where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
+        cmd = [sys.executable, "-m", "elsllm_rl.training", *OURS, f"seed={seed}", f"threads={threads}", where]
+    print(" ".join(cmd), flush=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir.with_suffix(".log"), "a") as f:
+        code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
+    print(f"{'finished' if code == 0 else f'FAILED ({code})'}: {run_dir}", flush=True)
+    return code
+
+
+def report(root: pathlib.Path, out: pathlib.Path) -> None:
+    from elsllm_rl.analysis import bootstrap_ci
+    from elsllm_rl.experiments.claims import compare
+    from elsllm_rl.run import plot_runs
+
+    out.mkdir(parents=True, exist_ok=True)
+    for run_dir in sorted(root.glob("*_Unlock_s*")):
+        if run_dir.is_dir() and (run_dir / "summary.json").is_file():
+            dest = out / run_dir.name
+            dest.mkdir(exist_ok=True)
+            for name in ("metrics.csv", "summary.json", "config.json"):
+                if (run_dir / name).is_file():
+                    shutil.copy(run_dir / name, dest / name)
+    finals: dict[str, dict[int, float]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
+    for path in sorted(out.glob("*/summary.json")):
+        s = json.loads(path.read_text())
+        if s["frames"] >= FRAMES:
+            finals[s["agent"]][int(s["seed"])] = s["final_return"]
+    dirs = [p.parent for p in sorted(out.glob("*/summary.json"))]
+    plot_runs(dirs, out / "curves.png", title=f"Unlock, symbolic view, {FRAMES // 1000}k frames: LSTM-PPO and "
+                                              "SB3-contrib RecurrentPPO at the same settings")
+    lines = [
+        "# LSTM-PPO beside SB3-contrib's RecurrentPPO (issue 48)",
+        "",
+        f"Unlock, symbolic view scaled by its true ranges, {ENVS} envs x {STEPS} steps, lr 2.5e-4, "
+        f"{EPOCHS} epochs x {MINIBATCHES} minibatches, GAE 0.95, entropy 0.01, {FRAMES:,} frames per run. "
+        "Final return: mean over the episodes that ended in a run's last 20,480 frames.",
+        "",
+        "| implementation | seeds | final return per seed | mean [95% bootstrap CI] |",
+        "| --- | --- | --- | --- |",
+    ]
+    for agent, by_seed in finals.items():
+        if by_seed:
+            mean, low, high = bootstrap_ci(list(by_seed.values()))
+            each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
+            lines.append(f"| {agent} | {len(by_seed)} | {each} | {mean:.3f} [{low:.3f}, {high:.3f}] |")
+    if finals["lstm_ppo"] and finals["sb3_recurrent_ppo"]:
+        verdict, diff, low, high = compare(
+            list(finals["lstm_ppo"].values()), list(finals["sb3_recurrent_ppo"].values())
+        )
+        lines += [
+            "",
+            f"Ours against SB3's (the project's rule, `experiments.claims.compare`): **{verdict}** "
+            f"({diff:+.3f} [{low:+.3f}, {high:+.3f}]).",
+        ]
+    lines += [
+        "",
+        "![curves](curves.png)",
+        "",
+        "Commands:",
+        "",
+        "```",
+        ".venv/bin/python bench/recurrent_ppo_side_by_side.py run --seeds 0 1 2 3 4 --jobs 2",
+        ".venv/bin/python bench/recurrent_ppo_side_by_side.py report",
+        "```",
+    ]
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["one-sb3"]:
+        run_sb3(int(argv[1]), pathlib.Path(argv[2]), int(argv[3]))
+        return 0
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("command", choices=["run", "report"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--which", nargs="+", default=["sb3", "ours"], choices=["sb3", "ours"])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--root", type=pathlib.Path, default=ROOT / "runs" / "lstm_ppo_vs_sb3")
+    parser.add_argument("--out", type=pathlib.Path, default=OUT)
+    args = parser.parse_args(argv)
+    if args.command == "report":
+        report(args.root, args.out)
+        return 0
+    threads = 1 if args.jobs > 1 else 2
+    jobs = [(kind, seed) for seed in args.seeds for kind in args.which]
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        codes = list(pool.map(lambda j: _job(j[0], j[1], args.root, threads), jobs))
+    return max(codes, default=0)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
