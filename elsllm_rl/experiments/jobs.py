@@ -139,7 +139,8 @@ def settled(frames: int, overrides: list[str], *runs: RunDir | pathlib.Path | No
 
     A run finished under settings that have since changed (a new sweep choice, a per-task
     value that no longer reaches a tuned agent) does not count as done: its result is not
-    what the experiment now asks for.
+    what the experiment now asks for. A finished run without a ``config.json`` (files from
+    before runs kept one) cannot be checked and counts as done.
     """
     finished = [RunDir(getattr(r, "path", r)) for r in runs if r is not None and finished_in(frames, r)]
     if not finished:
@@ -150,6 +151,8 @@ def settled(frames: int, overrides: list[str], *runs: RunDir | pathlib.Path | No
         return False, {}
     diff = {}
     for run in finished:
+        if not (run.path / RunDir.CONFIG).is_file():
+            return True, {}
         diff = config_differences(run.read_config(), today)
         if not diff:
             return True, {}

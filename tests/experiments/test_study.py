@@ -111,7 +111,27 @@ def test_report_keeps_the_committed_runs_of_earlier_sessions_and_study_skips_the
     table = report_study(root, out).read_text()
     assert "| Unlock | elsllm | 2 | 20480 | 0.850 ± 0.071 |" in table  # both sessions' seeds
     assert "| elsllm |  | {} | 16 | 128 |  |  | 0.0007 |" in table  # the agent's configuration row
-    # the grid counts the committed seed 0 as done and runs only seed 2
-    todo = grid_jobs(["Unlock"], ["elsllm"], [0, 2], 20480, tmp_path / "new", ["lr=1e-3"], results=out)
+    # the grid counts the committed seed 0 as done (its config.json is what these overrides make) and runs seed 2
+    same = ["num_envs=16", "rollout_len=128", "lr=7e-4"]
+    todo = grid_jobs(["Unlock"], ["elsllm"], [0, 2], 20480, tmp_path / "new", same, results=out)
     assert [job.run.path.name for job in todo] == ["elsllm_Unlock_s2"]
-    assert todo[0].command()[-3:] == ["lr=1e-3", f"run_dir={tmp_path / 'new' / 'elsllm_Unlock_s2'}", "progress=false"]
+    assert todo[0].command()[-3:] == ["lr=7e-4", f"run_dir={tmp_path / 'new' / 'elsllm_Unlock_s2'}", "progress=false"]
+
+
+def test_a_run_trained_with_other_settings_is_stale_and_runs_again_kept_aside(tmp_path):
+    from elsllm_rl.run import load_config
+
+    overrides = ["env_options={obs_mode: symbolic}", "lr=1e-3"]
+    root, out = tmp_path / "runs", tmp_path / "out"
+    today = load_config(["agent=ppo", "env=Unlock", "seed=0", "total_frames=64", *overrides])
+    for base, lr in ((out, 1e-3), (root, 5e-4)):  # the committed copy matches; the local run does not
+        run = base / "ppo_Unlock_s0"
+        run.mkdir(parents=True)
+        (run / "summary.json").write_text(json.dumps({"frames": 64}))
+        (run / "config.json").write_text(json.dumps({**today, "lr": lr}))
+    assert grid_jobs(["Unlock"], ["ppo"], [0], 64, root, overrides, results=out) == []  # committed and current
+    (out / "ppo_Unlock_s0" / "config.json").write_text(json.dumps({**today, "lr": 2e-3}))
+    todo = grid_jobs(["Unlock"], ["ppo"], [0], 64, root, overrides, results=out)
+    assert [job.run.path.name for job in todo] == ["ppo_Unlock_s0"]  # both stale: it runs again
+    assert (root / "ppo_Unlock_s0.stale" / "config.json").is_file() and not (root / "ppo_Unlock_s0").exists()
+    assert todo[0].command()[-2] == f"run_dir={root / 'ppo_Unlock_s0'}"  # a new run, not a resume

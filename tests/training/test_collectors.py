@@ -31,25 +31,27 @@ def ray_instance():
         ray.shutdown()
 
 
-def _batches(cfg, net, iterations=3):
-    """Collected batches, the actor's weights changed (and synced) after each."""
+def _batches(collector, net, iterations=3):
+    """``iterations`` collected batches, the actor's weights changed (and synced) after each."""
+    out = []
+    for data in collector:
+        out.append(data.clone())
+        with torch.no_grad():
+            for p in net.actor.parameters():
+                p.mul_(-1.0)
+        collector.update_policy_weights_()
+        if len(out) == iterations:
+            break
+    return out
+
+
+def _collector(cfg, net, frames):
     torch.manual_seed(0)
     with torch.no_grad():
         for p in net.actor.parameters():
             p.normal_()
-    collector = make_collector(cfg, None, net.policy, net.actor, total_frames=iterations * 32, env_seed=0,
-                               device=torch.device("cpu"))
-    out = []
-    try:
-        for data in collector:
-            out.append(data.clone())
-            with torch.no_grad():
-                for p in net.actor.parameters():
-                    p.mul_(-1.0)
-            collector.update_policy_weights_()
-    finally:
-        collector.shutdown()
-    return out
+    return make_collector(cfg, None, net.policy, net.actor, total_frames=frames, env_seed=0,
+                          device=torch.device("cpu"))
 
 
 @needs_ray
@@ -60,18 +62,21 @@ def test_ray_batches_equal_multisync_batches_and_a_dead_worker_is_reported(ray_i
 
     local = load_config(TINY)
     net = get_agent("elsllm").build(make_agent_env(local, 2, 0), SimpleNamespace(**local))
-    multi = _batches(local, net)
-    remote = _batches(load_config([*TINY, "collector=ray"]), net)
-    assert len(multi) == len(remote) == 3
-    for a, b in zip(multi, remote, strict=True):
-        assert a.batch_size == b.batch_size == torch.Size([2, 2, 8])
-        for key in ("action", "observation", ("next", "belief"), ("next", "reward"), ("next", "done")):
-            assert torch.equal(a[key], b[key]), key
-    assert not torch.equal(multi[0]["action"], multi[1]["action"])  # the weight updates reached the workers
-
-    collector = make_collector(load_config([*TINY, "collector=ray"]), None, net.policy, net.actor, 10 * 32, 0,
-                               torch.device("cpu"))
+    collector = _collector(local, net, 3 * 32)
     try:
+        multi = _batches(collector, net)
+    finally:
+        collector.shutdown()
+    collector = _collector(load_config([*TINY, "collector=ray"]), net, 10 * 32)
+    try:
+        remote = _batches(collector, net)
+        assert len(multi) == len(remote) == 3
+        for a, b in zip(multi, remote, strict=True):
+            assert a.batch_size == b.batch_size == torch.Size([2, 2, 8])
+            for key in ("action", "observation", ("next", "belief"), ("next", "reward"), ("next", "done")):
+                assert torch.equal(a[key], b[key]), key
+        assert not torch.equal(multi[0]["action"], multi[1]["action"])  # the weight updates reached the workers
+        # the same collector, a worker killed: the run's error says the checkpoint is intact
         ray.kill(collector.remote_collectors[0], no_restart=True)
         with pytest.raises(RuntimeError, match="a Ray collector worker died.*last checkpoint in RUN is intact"):
             for _ in run_batches(collector, 10 * 32, "RUN"):
