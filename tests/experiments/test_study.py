@@ -112,7 +112,11 @@ def test_report_keeps_the_committed_runs_of_earlier_sessions_and_study_skips_the
     assert "| Unlock | elsllm | 2 | 20480 | 0.850 ± 0.071 |" in table  # both sessions' seeds
     assert "| elsllm |  | {} | 16 | 128 |  |  | 0.0007 |" in table  # the agent's configuration row
     # the grid counts the committed seed 0 as done (its config.json is what these overrides make) and runs seed 2
+    from elsllm_rl.run import load_config
+
     same = ["num_envs=16", "rollout_len=128", "lr=7e-4"]
+    config = load_config(["agent=elsllm", "env=Unlock", "seed=0", "total_frames=20480", *same])
+    (out / "elsllm_Unlock_s0" / "config.json").write_text(json.dumps(config))
     todo = grid_jobs(["Unlock"], ["elsllm"], [0, 2], 20480, tmp_path / "new", same, results=out)
     assert [job.run.path.name for job in todo] == ["elsllm_Unlock_s2"]
     assert todo[0].command()[-3:] == ["lr=7e-4", f"run_dir={tmp_path / 'new' / 'elsllm_Unlock_s2'}", "progress=false"]
