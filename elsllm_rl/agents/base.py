@@ -10,10 +10,16 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, Transform
 
-__all__ = ["LOOPS", "Agent", "PPOHooks", "TrainableAgent", "no_rules", "one_process_only"]
+__all__ = ["LM_KEYS", "LOOPS", "PPO_KEYS", "Agent", "PPOHooks", "TrainableAgent", "no_rules", "one_process_only"]
 
 #: the training loops an agent can name (``elsllm_rl.training.LOOPS`` maps them to functions)
 LOOPS = ("ppo", "dqn")
+#: the config keys only the PPO loop reads
+PPO_KEYS = frozenset({"lr", "lr_anneal", "weight_decay", "gae_lambda", "clip_eps", "ent_coef", "ent_coef_final",
+                      "vf_coef", "max_grad_norm", "epochs", "minibatches"})
+#: the config keys only an agent that loads an LM reads
+LM_KEYS = frozenset({"lm", "beta", "helm_beta", "window", "lm_layer", "jlp_scale", "similarity", "kebse_seed",
+                     "lm_dtype", "random_lm_seed", "train_input_hidden", "belief_start_cache"})
 
 
 @runtime_checkable
@@ -130,3 +136,21 @@ class Agent:
     def __post_init__(self):
         if self.loop not in LOOPS:
             raise ValueError(f"agent {self.name!r}: loop must be one of {LOOPS}, got {self.loop!r}")
+
+    def reads(self, key: str) -> bool:
+        """Whether the agent's run depends on config ``key`` (the PPO loop's keys mean nothing
+        to DTQN's, DTQN's to the PPO loop, the LM's to an agent without one): two configs that
+        differ only in keys it does not read make the same run.
+
+        Examples:
+            >>> from elsllm_rl.agents import get_agent
+            >>> get_agent("dtqn").reads("lr"), get_agent("dtqn").reads("rollout_len"), get_agent("ppo").reads("beta")
+            (False, True, False)
+        """
+        if key.startswith("dtqn_"):
+            return self.loop == "dqn"
+        if key in PPO_KEYS:
+            return self.loop == "ppo"
+        if key in LM_KEYS:
+            return self.uses_lm
+        return True

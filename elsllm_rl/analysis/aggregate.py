@@ -61,23 +61,27 @@ def stratified_bootstrap_ci(
     return float(value), float(low), float(high)
 
 
-def _poi(x: list[np.ndarray], y: list[np.ndarray]) -> float:
-    """Mean over tasks of P(X > Y) + P(X = Y) / 2 for a run of X and a run of Y of a task."""
+def _poi(x: list[np.ndarray], y: list[np.ndarray], margin: float = 0.0) -> float:
+    """Mean over tasks of P(X > Y) + P(X ~ Y) / 2 for a run of X and a run of Y of a task,
+    ``X ~ Y`` when they differ by at most ``margin`` (exactly equal at ``margin=0``)."""
     per_task = []
     for a, b in zip(x, y, strict=True):
-        greater = (a[:, None] > b[None, :]).mean()
-        ties = (a[:, None] == b[None, :]).mean()
-        per_task.append(greater + 0.5 * ties)
+        d = a[:, None] - b[None, :]
+        ties = np.abs(d) <= margin if margin > 0 else d == 0
+        per_task.append((d > 0)[~ties].sum() / d.size + 0.5 * ties.mean())
     return float(np.mean(per_task))
 
 
 def probability_of_improvement(
     x: Mapping[str, np.ndarray], y: Mapping[str, np.ndarray], confidence: float = 0.95, resamples: int = 2000,
-    seed: int = 0,
+    seed: int = 0, margin: float = 0.0,
 ) -> tuple[float, float, float]:
     """``(P(X > Y), low, high)``: the probability that a run of agent X beats a run of
     agent Y on a task drawn uniformly (the Mann-Whitney statistic averaged over tasks;
     ties count half), with a stratified bootstrap interval over both agents' runs.
+    ``margin``: runs that differ by at most this much tie (the report's practical margin: two
+    runs that both solve a task a step apart are not one better than the other); ``0``:
+    rliable's statistic.
 
     Examples:
         >>> x = {"A": np.array([1.0, 1.0]), "B": np.array([0.5, 0.5])}
@@ -89,11 +93,11 @@ def probability_of_improvement(
         raise ValueError(f"both agents need the same tasks, got {sorted(x)} and {sorted(y)}")
     xs, ys = _stack_tasks(x), _stack_tasks(y)
     rng = np.random.default_rng(seed)
-    value = _poi(xs, ys)
+    value = _poi(xs, ys, margin)
     samples = np.empty(resamples)
     for i in range(resamples):
         samples[i] = _poi([t[rng.integers(0, t.size, t.size)] for t in xs],
-                          [t[rng.integers(0, t.size, t.size)] for t in ys])
+                          [t[rng.integers(0, t.size, t.size)] for t in ys], margin)
     alpha = (1 - confidence) / 2
     low, high = np.quantile(samples, [alpha, 1 - alpha])
     return value, float(low), float(high)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["frames_to_return", "return_auc"]
+__all__ = ["frames_to_return", "late_rise", "return_auc"]
 
 
 def frames_to_return(metrics: dict[str, np.ndarray], threshold: float, window: int = 20480) -> float | None:
@@ -89,3 +89,30 @@ def return_auc(metrics: dict[str, np.ndarray], total_frames: int | None = None) 
     end = float(frames[-1] if total_frames is None else min(total_frames, frames[-1]))
     keep = frames <= end
     return float((held[keep] * widths[keep]).sum() / max(end, 1.0))
+
+
+def late_rise(metrics: dict[str, np.ndarray], fraction: float = 0.2) -> float:
+    """How much a run's return still rose at its end: the mean return of the episodes that
+    ended in the last ``fraction`` of its frames minus that of the ``fraction`` before
+    (rows weighted by their ``episodes`` count); NaN where either part has no episode.
+
+    Examples:
+        >>> import numpy as np
+        >>> m = {"frames": np.arange(1.0, 11.0) * 100, "episode_return": np.linspace(0.0, 0.9, 10),
+        ...      "episodes": np.ones(10)}
+        >>> round(late_rise(m), 2)  # the last two rows (0.8, 0.9) against the two before (0.6, 0.7)
+        0.2
+    """
+    frames = np.asarray(metrics["frames"], dtype=float)
+    returns = np.asarray(metrics["episode_return"], dtype=float)
+    weights = np.asarray(metrics.get("episodes", np.ones_like(frames)), dtype=float)
+    weights = np.where(np.isnan(returns), 0.0, weights)
+    end = frames.max()
+    late = frames > end * (1 - fraction)
+    before = (frames > end * (1 - 2 * fraction)) & ~late
+
+    def mean(mask):
+        w = weights[mask]
+        return float(np.nansum(returns[mask] * w) / w.sum()) if w.sum() > 0 else float("nan")
+
+    return mean(late) - mean(before)

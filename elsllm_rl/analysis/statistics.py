@@ -2,11 +2,13 @@
 value error pooled over runs (stratified by run)."""
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["bootstrap_ci", "bootstrap_difference", "pool_value_errors"]
+__all__ = ["bootstrap_ci", "bootstrap_difference", "detectable_difference", "holm", "permutation_test",
+           "pool_value_errors"]
 
 
 def bootstrap_ci(
@@ -101,3 +103,107 @@ def pool_value_errors(runs: list[dict], seed: int = 0, samples: int = 2000) -> d
         "episodes": sum(len(r["episode_mse"]) for r in runs),
         "runs": len(runs),
     }
+
+
+def _splits(n_a: int, n_b: int, resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """Boolean ``(S, n_a + n_b)`` assignments to the first group: every split when there are
+    at most ``resamples`` of them, else ``resamples`` random ones (the observed one first)."""
+    import itertools
+    import math
+
+    n = n_a + n_b
+    if math.comb(n, n_a) <= resamples:
+        masks = np.zeros((math.comb(n, n_a), n), dtype=bool)
+        for i, idx in enumerate(itertools.combinations(range(n), n_a)):
+            masks[i, list(idx)] = True
+        return masks
+    masks = np.zeros((resamples, n), dtype=bool)
+    masks[0, :n_a] = True
+    for i in range(1, resamples):
+        masks[i, rng.permutation(n)[:n_a]] = True
+    return masks
+
+
+def permutation_test(a: Sequence[float], b: Sequence[float], resamples: int = 20000, seed: int = 0) -> float:
+    """The two-sided p-value of ``mean(a) - mean(b)`` by a permutation test: the share of the
+    ways of splitting the pooled values into groups of those sizes whose difference of means
+    is at least as large in magnitude as the observed one (every split when there are at
+    most ``resamples``, else a seeded random ``resamples`` of them, the observed one among
+    them). Exact under exchangeability: two agents that learn alike are called apart at most
+    at the level asked, whatever the shape of their returns (seeds that split between solving
+    and failing included).
+
+    Examples:
+        >>> round(permutation_test([1.0, 1.1, 0.9, 1.2, 1.05], [0.0, 0.1, -0.1, 0.2, 0.05]), 4)  # 2 of 252 splits
+        0.0079
+        >>> permutation_test([0.5, 0.5], [0.5, 0.5])
+        1.0
+    """
+    x = np.concatenate([np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)])
+    n_a = len(a)
+    masks = _splits(n_a, len(b), resamples, np.random.default_rng(seed))
+    sums = masks.astype(np.float64) @ x
+    diffs = sums / n_a - (x.sum() - sums) / len(b)
+    observed = np.mean(a) - np.mean(b)
+    return float(np.mean(np.abs(diffs) >= abs(observed) - 1e-12))
+
+
+def holm(pvalues: dict) -> dict:
+    """Holm's step-down adjustment of a family of p-values (``{key: p}`` -> ``{key: adjusted p}``):
+    calling the keys whose adjusted p is below ``alpha`` holds the chance of any false call in
+    the family at ``alpha``, whatever the dependence between the tests.
+
+    Examples:
+        >>> holm({"a": 0.01, "b": 0.04, "c": 0.03})
+        {'a': 0.03, 'b': 0.06, 'c': 0.06}
+    """
+    order = sorted(pvalues, key=pvalues.get)
+    m, running, out = len(order), 0.0, {}
+    for i, key in enumerate(order):
+        running = max(running, min(1.0, (m - i) * pvalues[key]))
+        out[key] = round(running, 12)
+    return {key: out[key] for key in pvalues}
+
+
+def detectable_difference(sd: float, n_a: int, n_b: int, alpha: float = 0.05, power: float = 0.8) -> float:
+    """The difference of means that :func:`permutation_test` finds at level ``alpha`` in
+    ``power`` of trials, for two groups of ``n_a`` and ``n_b`` values with spread ``sd``
+    (normal noise; it scales with ``sd``: :func:`_unit_detectable` is simulated once per group
+    sizes). ``inf`` when the group sizes can never reach ``alpha`` (the smallest p of an
+    exact test is 2 over the number of splits).
+
+    Examples:
+        >>> round(detectable_difference(0.1, 5, 5), 2) > 0.1
+        True
+        >>> detectable_difference(0.1, 3, 3)  # 3 against 3: p is never below 0.1
+        inf
+    """
+    import math
+
+    if 2 / math.comb(n_a + n_b, n_a) > alpha:
+        return math.inf
+    return max(sd, 0.0) * _unit_detectable(n_a, n_b, alpha, power)
+
+
+@functools.lru_cache(maxsize=256)
+def _unit_detectable(n_a: int, n_b: int, alpha: float, power: float, trials: int = 400, seed: int = 0) -> float:
+    """:func:`detectable_difference` at ``sd = 1``: bisection over ``trials`` simulated pairs
+    of groups (seeded)."""
+    rng = np.random.default_rng(seed)
+    masks = _splits(n_a, n_b, 2000, rng).astype(np.float64)
+    noise = rng.standard_normal((trials, n_a + n_b))
+
+    def found(delta: float) -> float:
+        x = noise.copy()
+        x[:, :n_a] += delta
+        sums = x @ masks.T  # (trials, splits)
+        diffs = sums / n_a - (x.sum(1, keepdims=True) - sums) / n_b
+        observed = x[:, :n_a].mean(1) - x[:, n_a:].mean(1)
+        p = np.mean(np.abs(diffs) >= np.abs(observed)[:, None] - 1e-12, axis=1)
+        return float(np.mean(p < alpha))
+
+    low, high = 0.0, 8.0
+    for _ in range(20):
+        mid = (low + high) / 2
+        low, high = (mid, high) if found(mid) < power else (low, mid)
+    return high

@@ -8,46 +8,141 @@ from __future__ import annotations
 
 import math
 import statistics
+from dataclasses import dataclass, replace
 
-from elsllm_rl.analysis.statistics import bootstrap_difference
+from elsllm_rl.analysis.statistics import detectable_difference, holm, permutation_test
 
 __all__ = [
-    "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "against_paper", "all_ahead", "best_or_on_par",
-    "compare", "helm_inferior", "long_tasks_unconverged", "lowest_first", "mixed_against",
+    "ALPHA", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison", "against_paper", "all_ahead",
+    "best_or_on_par", "compare", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
+    "lowest_first", "mixed_against", "plateaued",
 ]
 
 #: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's
 #: 0-1 return (1 - 0.9 steps / max_steps) about 3 steps of episode length, which is what
-#: separates agents that all solve a task; a bootstrap over 3 seeds is narrow, and without
-#: a floor it calls such ceiling differences "ahead". One margin for every experiment: on
-#: Procgen's 0-10 returns it is negligible, so those comparisons rest on the interval alone
+#: separates agents that all solve a task. One margin for every experiment: on Procgen's
+#: 0-10 returns it is negligible, so those comparisons rest on the test alone
 PRACTICAL_MARGIN = 0.01
-#: the fewest seeds per agent a comparison (or Table 1's interval) is read from
-MIN_SEEDS = 3
-#: the verdicts of `compare` that decide a comparison; "too few seeds" and "no episode ended" do not
+#: the level of every test, and of each claim's family of tests (Holm)
+ALPHA = 0.05
+#: the fewest seeds per agent a comparison is read from (an exact permutation test of 3
+#: against 3 can never go below p = 0.1; 5 against 5 reaches 0.008)
+MIN_SEEDS = 5
+#: the verdicts of `compare` that decide a comparison; "too few seeds", "still rising" and
+#: "no episode ended" do not
 DECIDED = ("ahead", "behind", "level")
 INCONCLUSIVE = "inconclusive at this budget"
 
 
-def compare(a: list[float], b: list[float], seed: int = 0,
-            margin: float = PRACTICAL_MARGIN) -> tuple[str, float, float, float]:
-    """``a`` against ``b`` (final returns over seeds): ahead or behind when the 95% bootstrap
-    interval of the difference of the means excludes 0 and the difference is at least
-    ``margin``, level otherwise; and (difference, low, high).
+@dataclass(frozen=True)
+class Comparison:
+    """One agent's final returns against another's, by the project's rule (:func:`compare`).
+
+    Attributes:
+        verdict: ``ahead``, ``behind``, ``level``, ``too few seeds``, ``still rising`` or
+            ``no episode ended``.
+        difference: mean of the first minus mean of the second.
+        p: the permutation test's two-sided p (after Holm's adjustment once in a family).
+        detectable: the difference the test finds 80% of the time at level ``ALPHA`` at
+            these seeds and this spread (so *level* reads *level within ±detectable*).
+        seeds: the two seed counts.
+        frames: the frames of the runs (for *still rising at N frames*).
+    """
+
+    verdict: str
+    difference: float = math.nan
+    p: float = math.nan
+    detectable: float = math.nan
+    seeds: tuple[int, int] = (0, 0)
+    frames: int | None = None
+
+    @property
+    def decided(self) -> bool:
+        return self.verdict in DECIDED
+
+
+def _decide(difference: float, p: float, margin: float, alpha: float) -> str:
+    if p < alpha and abs(difference) >= margin:
+        return "ahead" if difference > 0 else "behind"
+    return "level"
+
+
+def compare(a: list[float], b: list[float], margin: float = PRACTICAL_MARGIN, alpha: float = ALPHA,
+            rising: bool = False, frames: int | None = None, min_seeds: int = MIN_SEEDS) -> Comparison:
+    """``a`` against ``b`` (final returns over seeds): *ahead* or *behind* when an exact
+    permutation test of the difference of means gives p below ``alpha`` and the difference is
+    at least ``margin``; *level* otherwise. Read inside a claim, the p-values of its family
+    of comparisons are adjusted together (:func:`in_family`). Not decided: fewer than
+    ``min_seeds`` seeds on a side, or a curve still rising at the end (``rising``: no
+    final-return verdict on a rising curve).
+
+    Why this test: it is exact under the null of two agents that learn alike whatever the
+    shape of their returns (seeds that split between solving and failing make them bimodal,
+    where a t-test's or a small-sample bootstrap's error rate is not what it says); its
+    false-call rate is measured in ``tests/experiments/test_claims.py`` on simulated agents at
+    the spreads of the committed runs.
 
     Examples:
-        >>> compare([0.9, 0.92, 0.91], [0.5, 0.52, 0.51])[0], compare([0.9], [0.5])[0]
-        ('ahead', 'too few seeds')
+        >>> compare([0.9, 0.92, 0.91, 0.93, 0.9], [0.5, 0.52, 0.51, 0.5, 0.53]).verdict
+        'ahead'
+        >>> compare([0.9, 0.92, 0.91], [0.5, 0.52, 0.51]).verdict
+        'too few seeds'
     """
     a, b = [x for x in a if not math.isnan(x)], [x for x in b if not math.isnan(x)]
     if not a or not b:
-        return "no episode ended", math.nan, math.nan, math.nan
-    if len(a) < MIN_SEEDS or len(b) < MIN_SEEDS:
-        diff = (statistics.mean(a) - statistics.mean(b)) if a and b else math.nan
-        return "too few seeds", diff, math.nan, math.nan
-    diff, low, high = bootstrap_difference(a, b, seed=seed)
-    verdict = "ahead" if low > 0 and diff >= margin else "behind" if high < 0 and diff <= -margin else "level"
-    return verdict, diff, low, high
+        return Comparison("no episode ended", seeds=(len(a), len(b)), frames=frames)
+    difference = statistics.mean(a) - statistics.mean(b)
+    seeds = (len(a), len(b))
+    if len(a) < min_seeds or len(b) < min_seeds:
+        return Comparison("too few seeds", difference, seeds=seeds, frames=frames)
+    spread = math.sqrt(((len(a) - 1) * _var(a) + (len(b) - 1) * _var(b)) / max(len(a) + len(b) - 2, 1))
+    detectable = max(detectable_difference(spread, len(a), len(b), alpha), margin)
+    if rising:
+        return Comparison("still rising", difference, seeds=seeds, detectable=detectable, frames=frames)
+    p = permutation_test(a, b)
+    return Comparison(_decide(difference, p, margin, alpha), difference, p, detectable, seeds, frames)
+
+
+def _var(x: list[float]) -> float:
+    return statistics.variance(x) if len(x) > 1 else 0.0
+
+
+def in_family(comparisons: dict, margin: float = PRACTICAL_MARGIN, alpha: float = ALPHA) -> dict:
+    """The decided comparisons of one claim re-read with Holm-adjusted p-values, so that the
+    chance of any false *ahead* or *behind* in the claim stays at ``alpha``; the others as
+    they are.
+
+    Examples:
+        >>> fam = {"t1": Comparison("ahead", 0.2, 0.008), "t2": Comparison("ahead", 0.1, 0.03)}
+        >>> {k: c.verdict for k, c in in_family(fam).items()}
+        {'t1': 'ahead', 't2': 'ahead'}
+        >>> in_family({**fam, "t3": Comparison("level", 0.0, 0.9)})["t2"].verdict  # 0.03 x 2 > 0.05
+        'level'
+    """
+    decided = {k: c for k, c in comparisons.items() if c.decided}
+    adjusted = holm({k: c.p for k, c in decided.items()})
+    out = dict(comparisons)
+    for key, c in decided.items():
+        out[key] = replace(c, p=adjusted[key], verdict=_decide(c.difference, adjusted[key], margin, alpha))
+    return out
+
+
+def plateaued(rises: list[float], margin: float = PRACTICAL_MARGIN) -> bool:
+    """Whether a cell's curves have plateaued: ``rises`` holds each seed's mean return over the
+    last 20% of its frames minus over the 20% before (:func:`elsllm_rl.analysis.late_rise`);
+    the cell has plateaued when their mean is at most the margin, or within twice its
+    standard error of zero.
+
+    Examples:
+        >>> plateaued([0.001, -0.002, 0.0]), plateaued([0.15, 0.2, 0.1])
+        (True, False)
+    """
+    rises = [x for x in rises if not math.isnan(x)]
+    if not rises:
+        return False
+    mean = statistics.mean(rises)
+    se = math.sqrt(_var(rises) / len(rises))
+    return mean <= max(margin, 2 * se)
 
 
 def all_ahead(got: list[str]) -> str:
@@ -84,14 +179,14 @@ def best_or_on_par(verdicts: dict[str, dict[str, str]], envs: list[str], baselin
     return ("holds" if len(on_par) == len(envs) else INCONCLUSIVE + partial), behind
 
 
-def helm_inferior(helm_verdicts: list[str], tasks: int) -> str:
+def helm_inferior(helm_verdicts: list[str], tasks: int, ran: bool = False) -> str:
     """Figure 6: HELM significantly inferior to ELSLLM (ELSLLM ahead of HELM on every task).
 
-    ``helm_verdicts``: the decided comparisons so far. Behind anywhere, or level on most of
-    the ``tasks``, decides it before every task has run.
+    ``helm_verdicts``: the decided comparisons so far (``ran``: some were made, none decided).
+    Behind anywhere, or level on most of the ``tasks``, decides it before every task has run.
     """
     if not helm_verdicts:
-        return f"{INCONCLUSIVE} (not run)"
+        return f"{INCONCLUSIVE} (" + ("no comparison decided yet" if ran else "not run") + ")"
     if any(x == "behind" for x in helm_verdicts) or helm_verdicts.count("level") > tasks / 2:
         return "does not hold"
     if len(helm_verdicts) == tasks and all(x == "ahead" for x in helm_verdicts):
@@ -145,8 +240,32 @@ def long_tasks_unconverged(means: dict[str, float], long_tasks: list[str]) -> st
     return f"{INCONCLUSIVE} ({len(run)} of {len(long_tasks)} of those tasks run)"
 
 
-def lowest_first(errors: dict[str, float], agents: list[str], best: str) -> str:
-    """Table 2: ``best``'s value error the lowest of ``agents``' (every one evaluated)."""
-    if len(errors) < len(agents):
+def dtqn_reproduced(means: dict[str, float], paper: dict[str, float], solved: float = 0.9) -> str | None:
+    """Table 1 rests on DTQN working: ``"not reproduced; claim not tested"`` when DTQN's mean
+    final return here is below half the paper's on a task the paper's DTQN solved (a return
+    of at least ``solved``), ``None`` when it is not (the claim is then judged).
+
+    Examples:
+        >>> dtqn_reproduced({"DoorKey-5x5": 0.14}, {"DoorKey-5x5": 0.94})
+        'not reproduced; claim not tested'
+        >>> dtqn_reproduced({"DoorKey-5x5": 0.9}, {"DoorKey-5x5": 0.94}) is None
+        True
+    """
+    far = [e for e, m in paper.items() if m >= solved and e in means and means[e] < m / 2]
+    return "not reproduced; claim not tested" if far else None
+
+
+def lowest_first(per_seed: dict[str, list[float]], agents: list[str], best: str) -> str:
+    """Table 2: ``best``'s value error lower than every other agent's, by :func:`compare` on
+    the seeds' errors (each other agent's against ``best``'s, one family): holds when every
+    other agent's error is higher, does not hold when one is lower; inconclusive otherwise
+    (not every agent evaluated, too few seeds, a difference the seeds cannot resolve).
+    """
+    if any(a not in per_seed for a in agents):
         return f"{INCONCLUSIVE} (not run)"
-    return "holds" if min(errors, key=errors.get) == best else "does not hold"
+    family = in_family({a: compare(per_seed[a], per_seed[best], margin=0.0) for a in agents if a != best})
+    if any(c.verdict == "too few seeds" for c in family.values()):
+        return f"{INCONCLUSIVE} (too few seeds)"
+    if all(c.verdict == "ahead" for c in family.values()):
+        return "holds"
+    return "does not hold" if any(c.verdict == "behind" for c in family.values()) else INCONCLUSIVE

@@ -8,20 +8,27 @@ import os
 import pathlib
 import statistics
 
-from elsllm_rl.analysis import bootstrap_ci, return_auc
+from elsllm_rl.analysis import bootstrap_ci, late_rise, return_auc
 from elsllm_rl.experiments.claims import (
+    ALPHA,
     DECIDED,
     MIN_SEEDS,
     PRACTICAL_MARGIN,
+    Comparison,
     against_paper,
     all_ahead,
     best_or_on_par,
     compare,
+    dtqn_reproduced,
     helm_inferior,
+    in_family,
     long_tasks_unconverged,
     lowest_first,
     mixed_against,
+    plateaued,
 )
+from elsllm_rl.experiments.jobs import Job, settled
+from elsllm_rl.experiments.plan import run_overrides, tuned_agents
 from elsllm_rl.experiments.specs import (
     EXPERIMENTS,
     LONG_TASKS,
@@ -38,21 +45,69 @@ __all__ = ["read_aucs", "read_finals", "write_report"]
 logger = logging.getLogger(__name__)
 
 
-def read_finals(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
-    """Final returns per (env, agent); NaN where no episode ended in a run's final window."""
-    out: dict[tuple[str, str], list[float]] = {}
+def stale_runs(results: pathlib.Path, name: str, budget: str) -> dict[str, dict]:
+    """The runs under ``results`` (experiment ``name``) trained with other settings than the
+    experiment gives them today (a sweep choice or a per-task value since changed): their
+    directory name -> what differs. They are left out of every verdict until rerun."""
+    if name not in EXPERIMENTS:
+        return {}
+    tuned = tuned_agents()
+    out = {}
     for path in sorted(results.glob("*/summary.json")):
+        s = json.loads(path.read_text())
+        if not (path.parent / "config.json").is_file():
+            continue
+        job = Job.of_grid(results, s["agent"], s["env"], s["seed"], int(s.get("frames", 0)),
+                          run_overrides(budget, name, s["agent"], tuned))
+        done, diff = settled(int(s.get("frames", 0)), job.overrides, path.parent)
+        if not done and diff:
+            out[path.parent.name] = diff
+    return out
+
+
+def _summaries(results: pathlib.Path, skip=frozenset()):
+    for path in sorted(results.glob("*/summary.json")):
+        if path.parent.name not in skip:
+            yield path
+
+
+def read_finals(results: pathlib.Path, skip=frozenset()) -> dict[tuple[str, str], list[float]]:
+    """Final returns per (env, agent); NaN where no episode ended in a run's final window
+    (``skip``: run directory names to leave out)."""
+    out: dict[tuple[str, str], list[float]] = {}
+    for path in _summaries(results, skip):
         s = json.loads(path.read_text())
         value = s.get("final_return")
         out.setdefault((s["env"], s["agent"]), []).append(math.nan if value is None else float(value))
     return out
 
 
-def read_aucs(results: pathlib.Path) -> dict[tuple[str, str], list[float]]:
+def read_rises(results: pathlib.Path, skip=frozenset()) -> dict[tuple[str, str], list[float]]:
+    """Each run's late rise (:func:`~elsllm_rl.analysis.late_rise`: its mean return over the
+    last 20% of its frames minus over the 20% before) per (env, agent); NaN without metrics."""
+    out: dict[tuple[str, str], list[float]] = {}
+    for path in _summaries(results, skip):
+        s = json.loads(path.read_text())
+        rise = late_rise(read_metrics(path.parent)) if (path.parent / "metrics.csv").is_file() else math.nan
+        out.setdefault((s["env"], s["agent"]), []).append(rise)
+    return out
+
+
+def read_frames(results: pathlib.Path, skip=frozenset()) -> dict[tuple[str, str], int]:
+    """The fewest frames of a cell's runs per (env, agent)."""
+    out: dict[tuple[str, str], int] = {}
+    for path in _summaries(results, skip):
+        s = json.loads(path.read_text())
+        key = (s["env"], s["agent"])
+        out[key] = min(out.get(key, int(s.get("frames", 0))), int(s.get("frames", 0)))
+    return out
+
+
+def read_aucs(results: pathlib.Path, skip=frozenset()) -> dict[tuple[str, str], list[float]]:
     """Each run's area under its return curve (``return_auc``: the frame-weighted mean
     return over the run) per (env, agent), from the ``metrics.csv`` beside each summary."""
     out: dict[tuple[str, str], list[float]] = {}
-    for path in sorted(results.glob("*/summary.json")):
+    for path in _summaries(results, skip):
         s = json.loads(path.read_text())
         if (path.parent / "metrics.csv").is_file():
             auc = return_auc(read_metrics(path.parent), int(s["frames"]))
@@ -64,27 +119,56 @@ def _verdict_lines(title: str, claim: str, verdict: str, evidence: list[str]) ->
     return [f"### {title}", "", f"**The paper's claim.** {claim}", "", f"**Verdict: {verdict}.**", "", *evidence, ""]
 
 
-def _cell(verdict: str, diff: float, low: float, high: float) -> str:
-    """A table cell of :func:`compare`'s result: ``level (+0.002 [-0.002, +0.006])``."""
-    if math.isnan(diff):
-        return verdict
-    return f"{verdict} ({diff:+.3f}" + (f" [{low:+.3f}, {high:+.3f}])" if not math.isnan(low) else ")")
+def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
+    """A table cell of a :class:`~elsllm_rl.experiments.claims.Comparison`:
+    ``ahead (+0.270, p 0.004)``, ``level within ±0.12 (+0.003, p 0.84)``,
+    ``too few seeds (3 and 3; +0.030)``, ``still rising at 600k (+0.020)``."""
+    word = (words or {}).get(c.verdict, c.verdict)
+    if math.isnan(c.difference):
+        return word
+    if c.verdict in ("ahead", "behind"):
+        return f"{word} ({c.difference:+.3f}, p {c.p:.3f})"
+    if c.verdict == "level":
+        return f"{word} within ±{c.detectable:.2f} ({c.difference:+.3f}, p {c.p:.2f})"
+    if c.verdict == "too few seeds":
+        return f"{word} ({c.seeds[0]} and {c.seeds[1]}; {c.difference:+.3f})"
+    if c.verdict == "still rising":
+        return f"{word} at {(c.frames or 0) // 1000}k ({c.difference:+.3f})"
+    return f"{word} ({c.difference:+.3f})"
 
 
-def _pairwise(finals, envs, agent, others) -> tuple[list[str], dict[str, dict[str, str]]]:
+def _rising(rises: list[float] | None) -> bool:
+    """A cell whose curves are known (its runs' metrics) and have not plateaued."""
+    known = [x for x in rises or [] if not math.isnan(x)]
+    return bool(known) and not plateaued(known)
+
+
+def _comparisons(finals, envs, agent, others, rises=None, frames=None) -> dict[tuple[str, str], Comparison]:
+    """``agent`` against each of ``others`` on each task, as one family (Holm): a cell whose
+    curves still rise (``rises``, :func:`read_rises`) decides nothing."""
+    out = {}
+    for env in envs:
+        for o in others:
+            if (env, agent) in finals and (env, o) in finals:
+                rising = rises is not None and (_rising(rises.get((env, agent))) or _rising(rises.get((env, o))))
+                out[(env, o)] = compare(finals[(env, agent)], finals[(env, o)], rising=rising,
+                                        frames=(frames or {}).get((env, agent)))
+    return in_family(out)
+
+
+def _pairwise(finals, envs, agent, others, rises=None, frames=None) -> tuple[list[str], dict[str, dict[str, str]]]:
+    """The table of ``agent`` against ``others`` per task and each cell's verdict (``not run``
+    where a side has no runs)."""
+    family = _comparisons(finals, envs, agent, others, rises, frames)
     rows = ["| task | " + " | ".join(f"{agent} vs {o}" for o in others) + " |",
             "| --- | " + " | ".join("---" for _ in others) + " |"]
     verdicts: dict[str, dict[str, str]] = {}
     for env in envs:
         cells = []
         for o in others:
-            if (env, agent) not in finals or (env, o) not in finals:
-                cells.append("not run")
-                verdicts.setdefault(env, {})[o] = "not run"
-                continue
-            v, d, lo, hi = compare(finals[(env, agent)], finals[(env, o)])
-            verdicts.setdefault(env, {})[o] = v
-            cells.append(_cell(v, d, lo, hi))
+            c = family.get((env, o))
+            verdicts.setdefault(env, {})[o] = c.verdict if c else "not run"
+            cells.append(_cell(c) if c else "not run")
         rows.append(f"| {env} | " + " | ".join(cells) + " |")
     return rows, verdicts
 
@@ -92,9 +176,11 @@ def _pairwise(finals, envs, agent, others) -> tuple[list[str], dict[str, dict[st
 def _view_rows(rgb, symbolic, envs: list[str], agents: list[str]) -> list[str]:
     """One row per (task, agent) run on both views: the mean final return on each (seeds
     in brackets) and the RGB view against the symbolic one: *higher*, *lower* or *level* by
-    :func:`compare`'s rule."""
-    rows = ["| task | agent | symbolic (seeds) | RGB (seeds) | RGB against symbolic [95% CI] |",
+    :func:`compare`'s rule, the rows one family."""
+    rows = ["| task | agent | symbolic (seeds) | RGB (seeds) | RGB against symbolic |",
             "| --- | --- | --- | --- | --- |"]
+    family = in_family({(env, agent): compare(rgb[(env, agent)], symbolic[(env, agent)])
+                        for env in envs for agent in agents if (env, agent) in rgb and (env, agent) in symbolic})
 
     def mean(values: list[float]) -> str:
         kept = [x for x in values if not math.isnan(x)]
@@ -104,13 +190,12 @@ def _view_rows(rgb, symbolic, envs: list[str], agents: list[str]) -> list[str]:
         for agent in agents:
             if (env, agent) not in rgb or (env, agent) not in symbolic:
                 continue
-            v, d, lo, hi = compare(rgb[(env, agent)], symbolic[(env, agent)])
-            read = _cell({"ahead": "higher", "behind": "lower"}.get(v, v), d, lo, hi)
+            read = _cell(family[(env, agent)], {"ahead": "higher", "behind": "lower"})
             rows.append(f"| {env} | {agent} | {mean(symbolic[(env, agent)])} | {mean(rgb[(env, agent)])} | {read} |")
     return rows
 
 
-def _random_floor(results: pathlib.Path) -> dict[str, list[float]]:
+def _random_floor(results: pathlib.Path, skip=frozenset()) -> dict[str, list[float]]:
     """The random policy's episode returns per task (``random_policy_returns``' JSON there)."""
     path = results / "random_policy.json"
     return {e: r["returns"] for e, r in json.loads(path.read_text()).items()} if path.is_file() else {}
@@ -120,7 +205,8 @@ def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, lis
     """One row per task: each agent's mean final return with its 95% bootstrap interval
     over seeds (``not run`` where it has no run there); with ``floor`` (episode returns of
     the random policy per task) a first column of its mean and interval over episodes, and
-    each agent *above*, *below* or *level with* it by :func:`compare`'s rule."""
+    each agent *above*, *below* or *level with* it by :func:`compare`'s rule (its seeds
+    against the policy's episodes: descriptive, read from 3 seeds)."""
     head = (["random policy"] if floor is not None else []) + agents
     rows = ["| task | " + " | ".join(head) + " |", "| --- | " + " | ".join("---" for _ in head) + " |"]
     for env in envs:
@@ -139,7 +225,7 @@ def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, lis
                 mean, low, high = bootstrap_ci(values)
                 cell = f"{mean:.2f} [{low:.2f}, {high:.2f}] ({len(values)})"
                 if base:
-                    v = compare(values, base)[0]
+                    v = compare(values, base, min_seeds=3).verdict
                     side = {"ahead": "above", "behind": "below", "level": "level with"}.get(v)
                     cell += f", {side} random" if side else ""
                 cells.append(cell)
@@ -148,10 +234,10 @@ def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, lis
 
 
 def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
-                 decisive: list[str] | None = None, note: str | None = None) -> list[str]:
+                 decisive: list[str] | None = None, note: str | None = None, rises=None, frames=None) -> list[str]:
     """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
     verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table."""
-    rows, v = _pairwise(finals, envs, "elsllm", others)
+    rows, v = _pairwise(finals, envs, "elsllm", others, rises, frames)
     got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
     return _verdict_lines(title, claim, all_ahead(got), rows + (["", note] if note else []))
 
@@ -174,7 +260,10 @@ def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
         against = against_paper(mean, low, high, seed_mean) if enough or not values else "too few seeds"
         rows.append(f"| {env} | {mean:.3f} [{low:.3f}, {high:.3f}] | {len(finals[(env, 'dtqn')])} | "
                     f"{seed_mean:.2f} ± {seed_std:.2f} | {against} |")
-    verdict = long_tasks_unconverged(means, [e for e in envs if e in LONG_TASKS])
+    all_means = {e: statistics.mean(v) for e in envs if (v := [x for x in finals.get((e, "dtqn"), [])
+                                                                    if not math.isnan(x)])}
+    verdict = (dtqn_reproduced(all_means, {e: m for e, (m, _) in PAPER_TABLE1.items()})
+               or long_tasks_unconverged(means, [e for e in envs if e in LONG_TASKS]))
     return ("Table 1: DTQN on the seven MiniGrid tasks",
             ("DTQN (its paper's hyperparameters) does not fully converge on FourRooms, RedBlueDoors-6x6 and Unlock "
              "within the budget (here: a final return below 0.9). The paper's Table 1: DK5 0.94 ± 0, DK6 0.31 ± 0.29, "
@@ -195,10 +284,17 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
     lines = [f"# Reproducing the paper: verdicts at the `{budget}` budget", "",
              (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
-              "*holds*, *does not hold* or *inconclusive at this budget*; pairwise comparisons are of the final "
-              "return (mean over the episodes of each run's last 20,480 frames), with the 95% bootstrap interval "
-              "of the difference of the means over seeds: *ahead*/*behind* when it excludes 0 and the difference is "
-              f"at least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid episode), *level* when not."), ""]
+              "*holds*, *does not hold* or *inconclusive at this budget*. Pairwise comparisons are of the final "
+              "return (mean over the episodes of each run's last 20,480 frames) over seeds, by an exact permutation "
+              f"test of the difference of the means: *ahead*/*behind* when its p is below {ALPHA} after Holm's "
+              "adjustment over the claim's family of comparisons (so the chance of any false call in a claim stays "
+              f"at {ALPHA}) and the difference is at least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid "
+              "episode); *level within ±X* otherwise, X the difference the test finds 80% of the time at those "
+              f"seeds and that spread. A cell needs {MIN_SEEDS} seeds (*too few seeds* below: 3 against 3 can "
+              "never reach p 0.05), and a final-return verdict needs plateaued curves (*still rising at N frames*: "
+              "the mean return of a cell's last 20% of frames above the 20% before by more than the margin and "
+              "twice its standard error). The rule's false-call rate is measured on simulated agents at the "
+              "spreads of these runs (`tests/experiments/test_claims.py`)."), ""]
     lines += ["| experiment | frames per run here | the paper's | seeds | results |", "| --- | --- | --- | --- | --- |"]
 
     def fmt(d: dict[str, int]) -> str:
@@ -212,14 +308,28 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                      f"{len(seeds_for(budget))} | [{prefix}{name}/]({prefix}{name}/README.md) |")
     lines.append("")
 
+    stale = {name: stale_runs(out / name, name, budget) for name in EXPERIMENTS if (out / name).is_dir()}
+    cells: dict[tuple[str, str, tuple], list[str]] = {}
+    for name, runs in stale.items():
+        for run, diff in runs.items():
+            what = tuple(f"{k} {a!r} -> {b!r}" for k, (a, b) in diff.items())
+            cells.setdefault((name, run.rsplit("_s", 1)[0], what), []).append(run.rsplit("_s", 1)[1])
+    if cells:
+        lines += [("Left out of every verdict until they are rerun, as stale (trained with settings that have "
+                   "since changed): " + "; ".join(f"{name} {cell} seeds {', '.join(seeds)} ({', '.join(what)})"
+                                                  for (name, cell, what), seeds in sorted(cells.items())) + "."), ""]
+
     def section(name, read=read_finals):
-        return read(out / name) if (out / name).is_dir() else {}
+        return read(out / name, skip=frozenset(stale.get(name, {}))) if (out / name).is_dir() else {}
+
+    def curves(name):  # what the plateau rule reads: each run's late rise, each cell's frames
+        return {"rises": section(name, read_rises), "frames": section(name, read_frames)}
 
     if "fig6" in claims or "table1" in claims:
         finals = section("fig6")
         envs = EXPERIMENTS["fig6"].envs[budget]
         base = ["ppo", "lstm_ppo", "dtqn", "helm"]
-        rows, v = _pairwise(finals, envs, "elsllm", base)
+        rows, v = _pairwise(finals, envs, "elsllm", base, **curves("fig6"))
         verdict, behind = best_or_on_par(v, envs, base)
         lines += _verdict_lines(
             "Figure 6: ELSLLM best or on par with the strongest baseline on every MiniGrid task",
@@ -229,10 +339,10 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         helm_v = [v[e]["helm"] for e in with_helm if v[e]["helm"] in DECIDED]
         lines += _verdict_lines(
             "Figure 6: HELM significantly inferior to ELSLLM", "HELM ... remains significantly inferior to ELSLLM.",
-            helm_inferior(helm_v, len(envs)),
+            helm_inferior(helm_v, len(envs), ran=bool(with_helm)),
             ["ELSLLM vs HELM per task: " + ", ".join(e + " " + v[e]["helm"] for e in with_helm) + "."
              if with_helm else "ELSLLM vs HELM per task: not run."])
-        rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"])
+        rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"], **curves("fig6"))
         got = [vl[e]["ppo"] for e in envs if vl[e]["ppo"] in DECIDED]
         lines += _verdict_lines(
             "Figure 6: LSTM-PPO mixed against memory-free PPO",
@@ -244,7 +354,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         lines += _ahead_claim(
             section("fig5"), ["RandomMaze"], ["ppo", "lstm_ppo"],
             "Figure 5: ELSLLM ahead of PPO and LSTM-PPO on RandomMaze",
-            "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.")
+            "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.", **curves("fig5"))
     if "fig7" in claims:
         envs = EXPERIMENTS["fig7"].envs[budget]
         lines += _ahead_claim(
@@ -253,7 +363,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "On the Dodgeball and Miner tasks, ELSLLM exhibits clear advantages ... All four methods fail ... in "
             "the Caveflyer task.",
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
-            note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.")
+            note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.",
+            **curves("fig7"))
         # the Caveflyer half of the claim has no threshold in the paper: the returns are shown, not judged
         lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets), beside the uniform-random "
                    "policy's (over its episodes, on levels apart from the training seeds'): an agent *above random* "
@@ -270,7 +381,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "The JLP modality alignment and the pre-trained LLM knowledge each contribute (the full model ahead of "
             "both ablations).",
             note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
-                 "`same_as: elsllm` in elsllm_rl/run/configs/tuned.yaml), so they differ only in the memory path.")
+                 "`same_as: elsllm` in elsllm_rl/run/configs/tuned.yaml), so they differ only in the memory path.",
+            **curves("fig8"))
         # the paper's Figure 8 is curves: how early each variant learns, beside the verdict's final return
         ablations = ["elsllm_train_input", "elsllm_train_llm"]
         rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ablations)
@@ -287,8 +399,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]
         finals, symbolic = section("fig6rgb"), section("fig6")
-        rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines)
-        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines)
+        rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines, **curves("fig6rgb"))
+        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines, **curves("fig6"))
         lines += [
             "### The RGB partial view (not a claim of the paper: its own observation, issue 14)",
             "",
@@ -337,7 +449,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "Table 2: ELSLLM's value estimates the most accurate on Unlock",
             "ELSLLM's estimated V-values are the most accurate (MSE: ELSLLM 0.0004 < HELM 0.0098 < PPO 0.0207 < "
             "LSTM-PPO 0.1686).",
-            lowest_first({a: r["mse"] for a, r in table.items()}, TABLE2_AGENTS, "elsllm"),
+            lowest_first({a: list(r["per_seed"].values()) for a, r in table.items()}, TABLE2_AGENTS, "elsllm"),
             [
                 *rows,
                 "",

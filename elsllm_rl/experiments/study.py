@@ -26,6 +26,7 @@ from elsllm_rl.analysis import (
 )
 from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
 from elsllm_rl.analysis.run_cost import cpu_time_line
+from elsllm_rl.experiments.claims import PRACTICAL_MARGIN
 from elsllm_rl.experiments.jobs import Job, finished_in, set_aside, settled
 from elsllm_rl.run import plot_runs, read_metrics
 from elsllm_rl.run.run_dir import path_safe
@@ -182,10 +183,11 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
         others = [a for a in agents if a != "elsllm"]
         if others:
             lines += [("Probability of improvement: P(an ELSLLM run's final return > a baseline run's) on a task "
-                       "drawn uniformly, ties half (95% stratified bootstrap interval); 0.5 is level."), "",
+                       f"drawn uniformly, runs within {PRACTICAL_MARGIN} of each other tying (a tie counts half; 95% "
+                       "stratified bootstrap interval); 0.5 is level."), "",
                       "| ELSLLM over | P(improvement) | 95% CI |", "| --- | --- | --- |"]
             for a in others:
-                p, lo, hi = probability_of_improvement(per_agent["elsllm"], per_agent[a])
+                p, lo, hi = probability_of_improvement(per_agent["elsllm"], per_agent[a], margin=PRACTICAL_MARGIN)
                 lines.append(f"| {a} | {p:.2f} | [{lo:.2f}, {hi:.2f}] |")
             lines.append("")
     grid_runs = {env: by_agent[env] for env in envs}

@@ -367,9 +367,11 @@ def config_fingerprint(cfg: dict) -> dict:
 def config_differences(saved: dict, now: dict) -> dict[str, tuple]:
     """``{key: (saved value, now value)}`` where two configs make different runs.
 
-    Run-only keys are left out; a key one of them predates counts at its ``train.yaml``
-    default, and a key ``train.yaml`` no longer has is ignored (it changes nothing today);
-    values written under old names are read under the new ones.
+    Run-only keys are left out, and the keys the agent does not read
+    (:meth:`~elsllm_rl.agents.Agent.reads`: PPO's keys for DTQN, an LM's for an agent
+    without one); a key one of them predates counts at its ``train.yaml`` default, and a key
+    ``train.yaml`` no longer has is ignored (it changes nothing today); values written under
+    old names are read under the new ones.
 
     Examples:
         >>> config_differences({"lr": 1e-3, "total_frames": 5}, {"lr": 1e-3, "total_frames": 9})
@@ -377,10 +379,15 @@ def config_differences(saved: dict, now: dict) -> dict[str, tuple]:
         >>> config_differences({"lr": 1e-3}, {"lr": 2e-3})
         {'lr': (0.001, 0.002)}
     """
+    from elsllm_rl.agents import AGENTS
+
     defaults = default_config()
     a, b = config_fingerprint(saved), config_fingerprint(now)
+    agent = AGENTS.get(b.get("agent", a.get("agent")))
     out = {}
     for key in sorted((set(a) | set(b)) & set(defaults)):
+        if agent is not None and not agent.reads(key) and a.get("agent") == b.get("agent"):
+            continue
         va, vb = a.get(key, defaults[key]), b.get(key, defaults[key])
         if va != vb:
             out[key] = (va, vb)

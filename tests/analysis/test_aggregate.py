@@ -38,3 +38,26 @@ def test_probability_of_improvement():
     assert probability_of_improvement(better, better)[0] == pytest.approx(0.5)  # ties count half
     with pytest.raises(ValueError, match="same tasks"):
         probability_of_improvement(better, {"A": np.ones(2)})
+
+
+def test_the_iqm_and_the_probability_of_improvement_agree_with_rliable():
+    """Numbers recorded from rliable 1.2.0 on a fixed score matrix (tests/fixtures/rliable)."""
+    import json
+    import pathlib
+
+    ref = json.loads((pathlib.Path(__file__).parents[1] / "fixtures" / "rliable" / "rliable.json").read_text())
+
+    def by_task(matrix):  # rliable's (runs, tasks) matrix as {task: runs}
+        m = np.asarray(matrix)
+        return {f"t{j}": m[:, j] for j in range(m.shape[1])}
+
+    a, b, b_near = by_task(ref["a"]), by_task(ref["b"]), by_task(ref["b_near"])
+    value, low, high = stratified_bootstrap_ci(a, statistic=iqm, resamples=20000)
+    assert value == pytest.approx(ref["iqm_a"], abs=1e-9)
+    assert (low, high) == pytest.approx(ref["iqm_a_ci"], abs=0.02)  # another bootstrap stream
+    p, lo, hi = probability_of_improvement(a, b, resamples=20000)
+    assert p == pytest.approx(ref["poi_a_b"], abs=1e-9) and (lo, hi) == pytest.approx(ref["poi_a_b_ci"], abs=0.02)
+    # the margin: runs 0.005 apart tie, as rliable's exact ties do without the offsets
+    assert probability_of_improvement(a, b_near)[0] == pytest.approx(ref["poi_a_b_near_no_margin"], abs=1e-9)
+    assert probability_of_improvement(a, b_near, margin=0.01)[0] == pytest.approx(ref["poi_a_b"], abs=1e-9)
+    assert probability_of_improvement(a, b_near)[0] != pytest.approx(ref["poi_a_b"], abs=1e-3)

@@ -23,16 +23,16 @@ def print_plan(*args, **kwargs):
 
 def test_compare_says_ahead_behind_level_and_why_not():
     compare = claims.compare
-    assert compare([0.9, 0.92, 0.91], [0.1, 0.12, 0.11])[0] == "ahead"
-    assert compare([0.1, 0.12, 0.11], [0.9, 0.92, 0.91])[0] == "behind"
-    assert compare([0.1, 0.9, 0.5], [0.2, 0.8, 0.5])[0] == "level"
-    # a difference the interval resolves but below the practical margin: ceiling runs that differ by a step
-    assert compare([0.963, 0.962, 0.964], [0.955, 0.956, 0.954])[0] == "level"
-    assert compare([0.963, 0.962, 0.964], [0.955, 0.956, 0.954], margin=0.001)[0] == "ahead"
-    assert compare([0.5], [0.4])[0] == "too few seeds"
-    # two seeds are an anecdote too: the rule is at least three
-    assert compare([0.9, 0.92], [0.1, 0.12])[0] == "too few seeds"
-    assert compare([float("nan")], [0.4])[0] == "no episode ended"
+    hi, lo = [0.9, 0.92, 0.91, 0.93, 0.9], [0.1, 0.12, 0.11, 0.1, 0.13]
+    assert compare(hi, lo).verdict == "ahead" and compare(lo, hi).verdict == "behind"
+    assert compare([0.1, 0.9, 0.5, 0.4, 0.6], [0.2, 0.8, 0.5, 0.5, 0.5]).verdict == "level"
+    # a difference the test resolves but below the practical margin: ceiling runs that differ by a step
+    top, next_ = [0.963, 0.962, 0.964, 0.963, 0.962], [0.955, 0.956, 0.954, 0.955, 0.956]
+    assert compare(top, next_).verdict == "level"
+    assert compare(top, next_, margin=0.001).verdict == "ahead"
+    # three seeds are an anecdote: the rule is at least five (3 against 3 never reaches p 0.05)
+    assert compare(hi[:3], lo[:3]).verdict == "too few seeds"
+    assert compare([float("nan")], [0.4]).verdict == "no episode ended"
 
 
 def test_table1_sets_dtqn_beside_the_papers_numbers_and_needs_the_three_long_tasks():
@@ -40,19 +40,23 @@ def test_table1_sets_dtqn_beside_the_papers_numbers_and_needs_the_three_long_tas
     assert claims.against_paper(0.01, 0.005, 0.02, 0.0207, lower_is_better=True) == "below (better)"
     assert claims.against_paper(0.3, 0.1, 0.5, 0.31) == "level"
     envs = specs.MINIGRID
-    finals = {("DoorKey-5x5", "dtqn"): [0.95, 0.96, 0.97], ("Unlock", "dtqn"): [0.1, 0.2, 0.3]}
+    finals = {("DoorKey-5x5", "dtqn"): [0.95, 0.96, 0.97, 0.95, 0.97], ("Unlock", "dtqn"): [0.1, 0.2, 0.3, 0.2, 0.2]}
     _, _, verdict, rows = report._table1(finals, envs)
     assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
-    assert "| DoorKey-5x5 | 0.960 [0.950, 0.970] | 3 | 0.94 ± 0.00 | above (better) |" in rows
-    # one seed is no interval: it is shown, read as too few seeds, and does not count as run
-    one = {**finals, ("FourRooms", "dtqn"): [0.0]}
-    _, _, verdict, rows = report._table1(one, envs)
+    assert any(r.startswith("| DoorKey-5x5 | 0.960 [") and r.endswith("| 5 | 0.94 ± 0.00 | above (better) |")
+               for r in rows)
+    # three seeds are no verdict: shown, read as too few seeds, not counted as run
+    few = {**finals, ("FourRooms", "dtqn"): [0.0] * 3}
+    _, _, verdict, rows = report._table1(few, envs)
     assert verdict == "inconclusive at this budget (1 of 3 of those tasks run)"
-    assert "| FourRooms | 0.000 [0.000, 0.000] | 1 | 0.09 ± 0.02 | too few seeds |" in rows
-    finals.update({("FourRooms", "dtqn"): [0.0] * 3, ("RedBlueDoors-6x6", "dtqn"): [0.0] * 3})
+    assert "| FourRooms | 0.000 [0.000, 0.000] | 3 | 0.09 ± 0.02 | too few seeds |" in rows
+    finals.update({("FourRooms", "dtqn"): [0.0] * 5, ("RedBlueDoors-6x6", "dtqn"): [0.0] * 5})
     assert report._table1(finals, envs)[2] == "holds"
-    finals[("FourRooms", "dtqn")] = [0.95] * 3
+    finals[("FourRooms", "dtqn")] = [0.95] * 5
     assert report._table1(finals, envs)[2] == "does not hold"
+    # a DTQN far below the paper's own on a task the paper's solved tests no claim about it
+    finals[("DoorKey-5x5", "dtqn")] = [0.1] * 5
+    assert report._table1(finals, envs)[2] == "not reproduced; claim not tested"
 
 
 def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
@@ -207,10 +211,10 @@ def test_the_report_gives_every_claim_a_verdict_whichever_experiments_ran(tmp_pa
 def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
     out = tmp_path / "out"
     finals = {
-        ("fig6", "ppo"): [0.96, 0.95, 0.97],
-        ("fig6rgb", "ppo"): [0.50, 0.40, 0.45],
-        ("fig6", "elsllm"): [0.96, 0.96, 0.95],
-        ("fig6rgb", "elsllm"): [0.95, 0.96, 0.96],
+        ("fig6", "ppo"): [0.96, 0.95, 0.97, 0.96, 0.96],
+        ("fig6rgb", "ppo"): [0.50, 0.40, 0.45, 0.45, 0.45],
+        ("fig6", "elsllm"): [0.96, 0.96, 0.95, 0.96, 0.96],
+        ("fig6rgb", "elsllm"): [0.95, 0.96, 0.96, 0.96, 0.96],
     }
     for (exp, agent), values in finals.items():
         for seed, value in enumerate(values):
@@ -218,10 +222,10 @@ def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
             run.mkdir(parents=True)
             (run / "summary.json").write_text(json.dumps({"env": "DoorKey-5x5", "agent": agent, "final_return": value}))
     section = report.write_report("cpu", out, ["fig6rgb"]).read_text().split("### The RGB partial view")[1]
-    assert "| DoorKey-5x5 | ahead (+0.507" in section  # ELSLLM vs PPO on RGB, then on the symbolic view:
-    assert "| DoorKey-5x5 | level (-0.003" in section.split("on the symbolic view")[1]
-    assert "| DoorKey-5x5 | ppo | 0.960 (3) | 0.450 (3) | lower (-0.510" in section
-    assert "| DoorKey-5x5 | elsllm | 0.957 (3) | 0.957 (3) | level (+0.000" in section
+    assert "| DoorKey-5x5 | ahead (+0.508, p 0.008)" in section  # ELSLLM vs PPO on RGB, then on the symbolic view:
+    assert "| DoorKey-5x5 | level within ±" in section.split("on the symbolic view")[1]
+    assert "| DoorKey-5x5 | ppo | 0.960 (5) | 0.450 (5) | lower (-0.510" in section
+    assert "| DoorKey-5x5 | elsllm | 0.958 (5) | 0.958 (5) | level within ±" in section
     assert "| Unlock | ppo |" not in section and "| DoorKey-5x5 | helm |" not in section  # run on one view or none
 
 
@@ -230,7 +234,7 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
     # every variant ends at 0.95; ELSLLM gets there after 1,000 frames, TrainLLM after 3,000
     first = {"elsllm": 1, "elsllm_train_input": 1, "elsllm_train_llm": 3}
     for agent, late in first.items():
-        for seed in range(3):
+        for seed in range(5):
             run = out / "fig8" / f"{agent}_Unlock_s{seed}"
             run.mkdir(parents=True)
             (run / "summary.json").write_text(
@@ -242,11 +246,12 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
             )
     section = report.write_report("cpu", out, ["fig8"]).read_text().split("### Figure 8")[1]
     verdict_rows, auc_rows = section.split("The area under the return curve")
-    assert "| Unlock | level (+0.000" in verdict_rows  # the verdict: the same final return
+    # the verdict: the same final return as TrainInput; TrainLLM's curves still rise at the end
+    assert "| Unlock | level within ±" in verdict_rows and "| still rising at 4k (+0.000) |" in verdict_rows
     assert "not part of the verdict" in auc_rows
     # the AUC: ELSLLM level with TrainInput (the same curve), ahead of TrainLLM (three quarters of its
     # curve at 0, against a quarter)
-    assert "| Unlock | level (+0.000" in auc_rows and "ahead (+0.47" in auc_rows
+    assert "| Unlock | level within ±" in auc_rows and "ahead (+0.465, p 0.016)" in auc_rows
 
 
 def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
@@ -259,7 +264,7 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
     }
     for env, agents in returns.items():
         for agent, value in agents.items():
-            for seed in range(3):
+            for seed in range(6):  # six: a family of 8 comparisons reaches Holm's first step (5: p >= 0.008 x 8)
                 run = out / "fig7" / f"{agent}_{env.replace(':', '-')}_s{seed}"
                 run.mkdir(parents=True)
                 (run / "summary.json").write_text(
@@ -276,12 +281,13 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
     )
     section = report.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
     assert "**Verdict: holds.**" in section  # Maze and Caveflyer do not decide it
-    assert "| procgen:caveflyer | level (+0.000" in section
+    assert "| procgen:miner | ahead (+2.000, p 0.017) |" in section  # Holm over the 8 comparisons made
+    assert "| procgen:caveflyer | level within ±0.35 (+0.000, p 1.00) |" in section
     means = section.split("Each agent's final return")[1]
-    assert "| procgen:miner | 0.50 [0.00, 1.00] (4 episodes) | 3.10 [3.00, 3.20] (3), above random |" in means
-    assert "| procgen:caveflyer | 1.10 [1.00, 1.20] (4 episodes) | 1.10 [1.00, 1.20] (3), level with random |" in means
-    assert "| not run | 1.10 [1.00, 1.20] (3), level with random |" in means  # HELM, then ELSLLM on Caveflyer
-    assert "| procgen:dodgeball | not played | 2.10 [2.00, 2.20] (3) |" in means
+    assert "| procgen:miner | 0.50 [0.00, 1.00] (4 episodes) | 3.25 [3.12, 3.38] (6), above random |" in means
+    assert "| procgen:caveflyer | 1.10 [1.00, 1.20] (4 episodes) | 1.25 [1.12, 1.38] (6), level with random |" in means
+    assert "| not run | 1.25 [1.12, 1.38] (6), level with random |" in means  # HELM, then ELSLLM on Caveflyer
+    assert "| procgen:dodgeball | not played | 2.25 [2.12, 2.38] (6) |" in means
     assert "| procgen:maze | not played | not run | not run | not run | not run |" in means
 
 
