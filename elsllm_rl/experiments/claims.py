@@ -263,7 +263,7 @@ def lowest_first(per_seed: dict[str, list[float]], agents: list[str], best: str)
     """
     if any(a not in per_seed for a in agents):
         return f"{INCONCLUSIVE} (not run)"
-    family = in_family({a: compare(per_seed[a], per_seed[best], margin=0.0) for a in agents if a != best})
+    family = in_family({a: compare(per_seed[a], per_seed[best], margin=0.0) for a in agents if a != best}, margin=0.0)
     if any(c.verdict == "too few seeds" for c in family.values()):
         return f"{INCONCLUSIVE} (too few seeds)"
     if all(c.verdict == "ahead" for c in family.values()):
