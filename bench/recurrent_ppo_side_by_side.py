@@ -1,7 +1,7 @@
 """Our LSTM-PPO beside SB3-contrib's RecurrentPPO: the same env, observation scaling,
 settings, frames and seeds; one curve PNG and a table of final returns (issue 48).
 
-    .venv/bin/pip install --no-deps "sb3-contrib==2.9.2" "stable-baselines3==2.9.2"   # the peer (the `peer` extra)
+    .venv/bin/pip install -e ".[peer]"          # the peer: stable-baselines3 and sb3-contrib 2.9.2
     .venv/bin/python bench/recurrent_ppo_side_by_side.py run --seeds 0 1 2 3 4 --jobs 2
     .venv/bin/python bench/recurrent_ppo_side_by_side.py report
 
@@ -142,9 +142,9 @@ def _job(kind: str, seed: int, root: pathlib.Path, threads: int) -> int:
 
 
 def report(root: pathlib.Path, out: pathlib.Path) -> None:
-    from elsllm_rl.analysis import bootstrap_ci
-    from elsllm_rl.experiments.claims import compare
-    from elsllm_rl.run import plot_runs
+    from elsllm_rl.analysis import bootstrap_ci, late_rise
+    from elsllm_rl.experiments.claims import compare, plateaued
+    from elsllm_rl.run import plot_runs, read_metrics
 
     out.mkdir(parents=True, exist_ok=True)
     for run_dir in sorted(root.glob("*_Unlock_s*")):
@@ -155,10 +155,12 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
                 if (run_dir / name).is_file():
                     shutil.copy(run_dir / name, dest / name)
     finals: dict[str, dict[int, float]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
+    rises: dict[str, list[float]] = {"lstm_ppo": [], "sb3_recurrent_ppo": []}
     for path in sorted(out.glob("*/summary.json")):
         s = json.loads(path.read_text())
         if s["frames"] >= FRAMES:
             finals[s["agent"]][int(s["seed"])] = s["final_return"]
+            rises[s["agent"]].append(late_rise(read_metrics(path.parent)))
     dirs = [p.parent for p in sorted(out.glob("*/summary.json"))]
     plot_runs(dirs, out / "curves.png", title=f"Unlock, symbolic view, {FRAMES // 1000}k frames: LSTM-PPO and "
                                               "SB3-contrib RecurrentPPO at the same settings")
@@ -178,13 +180,16 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
             each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
             lines.append(f"| {agent} | {len(by_seed)} | {each} | {mean:.3f} [{low:.3f}, {high:.3f}] |")
     if finals["lstm_ppo"] and finals["sb3_recurrent_ppo"]:
-        verdict, diff, low, high = compare(
-            list(finals["lstm_ppo"].values()), list(finals["sb3_recurrent_ppo"].values())
-        )
+        rising = not all(plateaued(x) for x in rises.values())
+        c = compare(list(finals["lstm_ppo"].values()), list(finals["sb3_recurrent_ppo"].values()), rising=rising,
+                    frames=FRAMES)
+        power = f"; the test finds a difference of {c.detectable:.3f} 80% of the time at this spread" \
+            if c.detectable == c.detectable else ""
         lines += [
             "",
-            f"Ours against SB3's (the project's rule, `experiments.claims.compare`): **{verdict}** "
-            f"({diff:+.3f} [{low:+.3f}, {high:+.3f}]).",
+            f"Ours against SB3's by the project's rule (`experiments.claims.compare`: an exact permutation test "
+            f"of the difference of means, alpha 0.05, margin 0.01, at least 5 seeds a side): **{c.verdict}** "
+            f"(difference {c.difference:+.3f}, p {c.p:.3f}{power}).",
         ]
     lines += [
         "",

@@ -8,7 +8,9 @@
 Experiments (``--only``; elsllm_rl/experiments/specs.py defines them): fig5 (RandomMaze),
 fig6 and table1 (seven MiniGrid tasks, symbolic view), fig7 (Procgen, memory mode, with the
 uniform-random policy's floor), fig8 (the ablations on Unlock), table2 (the critic's value
-MSE on the fig6 Unlock runs), and fig6rgb (opt in: the RGB partial view on three tasks).
+MSE on the fig6 Unlock runs); opt in: fig6rgb (the RGB partial view on three tasks),
+pretraining and pretrainingrgb (what pre-training buys: ELSLLM's cells against a random-weight
+LM and a zero belief, on the symbolic and the RGB view).
 
 Budgets: ``paper`` (the paper's; on the GPU where there is one), ``cpu`` (what fits this
 2-core machine: the dry run states the hours) and ``smoke`` (a few hundred frames per run
@@ -35,7 +37,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument(
         "--only",
         default=",".join(PAPER_CLAIMS),
-        help="comma-separated: fig5, fig6, fig7, fig8, table1, table2 (and fig6rgb, opt in)",
+        help="comma-separated: fig5, fig6, fig7, fig8, table1, table2 (opt in: fig6rgb, pretraining, pretrainingrgb)",
     )
     parser.add_argument("--root", default=None, help="run directories (default runs/reproduce_BUDGET)")
     parser.add_argument(

@@ -15,7 +15,7 @@ from elsllm_rl.analysis.statistics import detectable_difference, holm, permutati
 __all__ = [
     "ALPHA", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison", "against_paper", "all_ahead",
     "best_or_on_par", "compare", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
-    "lowest_first", "mixed_against", "plateaued",
+    "lowest_first", "mixed_against", "plateaued", "pretraining_helps",
 ]
 
 #: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's
@@ -206,6 +206,31 @@ def mixed_against(got: list[str], tasks: int) -> str:
     if len(got) == tasks and len(set(got)) == 1 and got[0] != "level":
         return "does not hold"
     return INCONCLUSIVE
+
+
+def pretraining_helps(got: list[str], tasks: int) -> str:
+    """What pre-training buys: ELSLLM (the pre-trained LM's belief) against one control
+    (a random-weight LM, or no belief) over ``tasks`` tasks; ``got`` holds the comparisons'
+    words, decided or not.
+
+    Holds when ELSLLM is ahead on some task and behind on none, every task decided; does not
+    hold when it is behind on some task, or level on every task (no gain the test could
+    find: each cell's "level within ±X" says how large a gain would have been found).
+
+    Examples:
+        >>> pretraining_helps(["ahead", "level"], 2), pretraining_helps(["level", "level"], 2)
+        ('holds', 'does not hold')
+        >>> pretraining_helps(["ahead", "too few seeds"], 2)
+        'inconclusive at this budget (1 of 2 tasks decided)'
+    """
+    decided = [x for x in got if x in DECIDED]
+    if "behind" in decided:
+        return "does not hold"
+    if not decided:
+        return f"{INCONCLUSIVE} (" + ("not run" if not got or set(got) == {"not run"} else "none decided") + ")"
+    if len(decided) < tasks:
+        return f"{INCONCLUSIVE} ({len(decided)} of {tasks} tasks decided)"
+    return "holds" if "ahead" in decided else "does not hold"
 
 
 def against_paper(mean: float, low: float, high: float, paper: float, lower_is_better: bool = False) -> str:

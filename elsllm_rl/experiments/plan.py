@@ -105,11 +105,16 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     fps = measured_fps(results)
     lines: list[str] = []
     default = min(fps.values()) if fps else 100.0
+    # an agent that takes another's settings (the ablations, the controls) is clocked by that
+    # agent's runs until one of its own is committed: the controls cost what ELSLLM does or less
+    same_as = {a: e["same_as"] for a, e in read_yaml("tuned.yaml").items() if isinstance(e, dict) and "same_as" in e}
 
     def rate(agent: str, env: str, exp: str) -> float:
         fam = family(env, obs_mode_of(EXPERIMENTS[exp].overrides))
         if (agent, fam) in fps:
             return fps[(agent, fam)]
+        if (same_as.get(agent), fam) in fps:
+            return fps[(same_as[agent], fam)]
         if fam == "procgen":
             return PROCGEN_FALLBACK_FPS
         symbolic = fps.get((agent, "grid"), default)
@@ -131,7 +136,7 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     total_s = left_s = 0.0
     lines.append(f"reproduce --budget {budget}: {', '.join(only)}")
     lines.append(
-        f"{'experiment':<8} {'env':<30} {'agent':<20} {'seeds':>5} {'done':>4} {'frames/run':>12} {'CPU-h':>7}"
+        f"{'experiment':<14} {'env':<30} {'agent':<20} {'seeds':>5} {'done':>4} {'frames/run':>12} {'CPU-h':>7}"
     )
     grouped: dict[tuple, list] = {}
     for exp, env, agent, seed, frames in plan(budget, only):
@@ -143,7 +148,7 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
         total_s += hours * 3600
         left_s += (len(seeds) - done) * frames / rate(agent, env, exp)
         runs_left += len(seeds) - done
-        lines.append(f"{exp:<8} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
+        lines.append(f"{exp:<14} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
     lines.append(

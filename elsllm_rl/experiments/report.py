@@ -8,7 +8,9 @@ import os
 import pathlib
 import statistics
 
-from elsllm_rl.analysis import bootstrap_ci, late_rise, return_auc
+import numpy as np
+
+from elsllm_rl.analysis import bootstrap_ci, late_rise, probability_of_improvement, return_auc
 from elsllm_rl.experiments.claims import (
     ALPHA,
     DECIDED,
@@ -26,18 +28,22 @@ from elsllm_rl.experiments.claims import (
     lowest_first,
     mixed_against,
     plateaued,
+    pretraining_helps,
 )
 from elsllm_rl.experiments.jobs import Job, settled
 from elsllm_rl.experiments.plan import run_overrides, tuned_agents
 from elsllm_rl.experiments.specs import (
+    CONTROLS,
     EXPERIMENTS,
     LONG_TASKS,
+    OPT_IN,
     PAPER_CLAIMS,
     PAPER_TABLE1,
     PAPER_TABLE2,
     TABLE2_AGENTS,
     seeds_for,
 )
+from elsllm_rl.probes.report import summarize
 from elsllm_rl.run import read_metrics
 
 __all__ = ["read_aucs", "read_finals", "write_report"]
@@ -271,16 +277,63 @@ def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
             verdict, rows)
 
 
-def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.Path | None = None) -> pathlib.Path:
+#: the probe table beside "What pre-training buys": the belief of each LM, and the token
+PROBE_ROWS = ("ELSLLM h_t", "ELSLLM h_t, random LM weights", "token (memory-free)")
+_CONTROL_NAMES = {"elsllm_random_lm": "a random-weight LM", "elsllm_zero_belief": "a zero belief"}
+
+
+def _pretraining(title: str, finals, envs: list[str], rises, frames, probes: pathlib.Path | None,
+                 shown: str = "") -> list[str]:
+    """"What pre-training buys": ELSLLM against each control per task (one family, Holm),
+    a verdict per control, the probability of improvement across tasks, and the probe table
+    of the LMs' beliefs where the probe studies are committed (``probes``, named ``shown``)."""
+    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames)
+    lines = [f"### {title}", "",
+             ("Not a claim of the paper: its premise, that the pre-trained LM's knowledge makes the better belief, "
+              "which no experiment of the paper isolates. ELSLLM (Figure 6's cells) against two controls at "
+              "ELSLLM's tuned settings (`same_as: elsllm`), on the same tasks, frames and seeds: "
+              "`elsllm_random_lm` (the same LM, JLP and retrieval, the LM's weights re-initialised by its own "
+              "initialisation) and `elsllm_zero_belief` (ELSLLM's network with the belief replaced by zeros: "
+              "its shape and width, no memory)."), "", *rows, ""]
+    for control in CONTROLS:
+        got = [v[e][control] for e in envs]
+        lines.append(f"**ELSLLM ahead of {_CONTROL_NAMES[control]} somewhere and behind it nowhere: "
+                     f"{pretraining_helps(got, len(envs))}.**")
+        lines.append("")
+    shared = [e for e in envs if all(len(finals.get((e, a), [])) for a in ("elsllm", *CONTROLS))]
+    if len(shared) > 1:
+        lines += [(f"Across the {len(shared)} tasks with runs of all three: P(an ELSLLM run's final return > the "
+                   f"control's run's) on a task drawn uniformly, runs within {PRACTICAL_MARGIN} tying (95% stratified "
+                   "bootstrap interval; 0.5 is level):"), "", "| ELSLLM over | P(improvement) | 95% CI |",
+                  "| --- | --- | --- |"]
+        ours = {e: np.array(finals[(e, "elsllm")]) for e in shared}
+        for control in CONTROLS:
+            p, lo, hi = probability_of_improvement(ours, {e: np.array(finals[(e, control)]) for e in shared},
+                                                   margin=PRACTICAL_MARGIN)
+            lines.append(f"| {control} | {p:.2f} | [{lo:.2f}, {hi:.2f}] |")
+        lines.append("")
+    dirs = [probes / e for e in [*envs, "RandomMaze"] if probes and (probes / e / "probes.csv").is_file()]
+    if dirs:
+        lines += [(f"Beside it, what a linear probe reads of the simulator's state from each belief (mean normalised "
+                   f"probe score: 0 chance, 1 perfect; [{shown}/]({shown}/README.md), `recipes/probe.py`):"), "",
+                  summarize(dirs, features=PROBE_ROWS, grid=False).rstrip("\n"), ""]
+    return lines
+
+
+def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.Path | None = None,
+                 probes: pathlib.Path | None = None) -> pathlib.Path:
     """REPORT.md (at ``path``, default ``out/REPORT.md``): a verdict per claim of the paper,
     from the runs reported under ``out``.
 
     Every claim of the paper gets its verdict whichever experiments ``only`` names (a claim
     whose runs are not there yet reads *inconclusive at this budget (not run)*); the opt-in
-    RGB section is written when named or when its results are under ``out``."""
+    sections (:data:`~elsllm_rl.experiments.specs.OPT_IN`) are written when named or when their
+    results are under ``out``; ``probes`` (default ``out/../probes``, where committed) holds the
+    probe studies set beside "What pre-training buys"."""
     path = path or out / "REPORT.md"
+    probes = probes if probes is not None else out.parent / "probes"
     # every claim of the paper, whichever experiments ran this time: the ones not run yet say so
-    claims = [*PAPER_CLAIMS, *only] + (["fig6rgb"] if (out / "fig6rgb").is_dir() else [])
+    claims = [*PAPER_CLAIMS, *only] + [name for name in OPT_IN if (out / name).is_dir()]
     prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
     lines = [f"# Reproducing the paper: verdicts at the `{budget}` budget", "",
              (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
@@ -421,6 +474,16 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             *_view_rows(finals, symbolic, rgb_envs, rgb_agents),
             "",
         ]
+    for name in ("pretraining", "pretrainingrgb"):
+        if name in claims:
+            base, exp = OPT_IN[name], EXPERIMENTS[name]
+            merged = {}
+            for read in (read_finals, read_rises, read_frames):
+                cells = {k: x for k, x in section(base, read).items() if k[1] == "elsllm"}
+                merged[read] = {**cells, **section(name, read)}
+            lines += _pretraining(exp.title, merged[read_finals], exp.envs[budget], merged[read_rises],
+                                  merged[read_frames], probes if name == "pretraining" else None,
+                                  os.path.relpath(probes, path.parent))
     if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}

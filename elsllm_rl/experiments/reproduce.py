@@ -45,8 +45,8 @@ def resolve_only(only: str | list[str]) -> list[str]:
     names = [s.strip() for s in (only.split(",") if isinstance(only, str) else only) if s.strip()]
     unknown = [s for s in names if s not in EXPERIMENTS and s not in DERIVED]
     if unknown:
-        raise ValueError(f"unknown experiment(s) {', '.join(unknown)}; accepted: fig5, fig6, fig6rgb, fig7, fig8, "
-                         "table1, table2")
+        raise ValueError(f"unknown experiment(s) {', '.join(unknown)}; accepted: "
+                         f"{', '.join(sorted([*EXPERIMENTS, *DERIVED]))}")
     return names
 
 

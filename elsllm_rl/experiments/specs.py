@@ -6,9 +6,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 __all__ = [
-    "BUDGETS", "DERIVED", "EPOCH", "EXPERIMENTS", "LONG_TASKS", "MINIGRID", "PAPER_CLAIMS", "PAPER_TABLE1",
-    "PAPER_TABLE2", "PROCGEN", "RANDOM_EPISODES", "RANDOM_SEED", "SMOKE", "TABLE2_AGENTS", "Experiment", "by_task",
-    "seeds_for",
+    "BUDGETS", "CONTROLS", "DERIVED", "EPOCH", "EXPERIMENTS", "LONG_TASKS", "MINIGRID", "OPT_IN", "PAPER_CLAIMS",
+    "PAPER_TABLE1", "PAPER_TABLE2", "PROCGEN", "RANDOM_EPISODES", "RANDOM_SEED", "SMOKE", "TABLE2_AGENTS",
+    "Experiment", "by_task", "seeds_for",
 ]
 
 MINIGRID = ["DoorKey-5x5", "DoorKey-6x6", "Dynamic-Obstacles-Random-6x6", "FourRooms", "KeyCorridorS3R1",
@@ -94,6 +94,25 @@ EXPERIMENTS = {
          "paper": by_task(_RGB_TASKS, 2000 * EPOCH, 1000 * EPOCH)},
         ["env_options={obs_mode: rgb}"],
     ),
+    # not in the paper: what pre-training buys (issue 47). The two controls at ELSLLM's tuned
+    # settings on Figure 6's tasks, frames and seeds; the report sets fig6's ELSLLM cells
+    # against them (ELSLLM is not run twice). Opt in with --only
+    "pretraining": Experiment(
+        "pretraining", "What pre-training buys: ELSLLM against a random-weight LM and a zero belief",
+        {"smoke": ["Unlock"], "cpu": MINIGRID, "paper": MINIGRID},
+        ["elsllm_random_lm", "elsllm_zero_belief"],
+        {"smoke": 640, "cpu": by_task(MINIGRID, 600_000, 300_000),
+         "paper": by_task(MINIGRID, 2000 * EPOCH, 1000 * EPOCH)},
+        ["env_options={obs_mode: symbolic}"],
+    ),
+    "pretrainingrgb": Experiment(
+        "pretrainingrgb", "What pre-training buys on the RGB partial view (three tasks)",
+        {"smoke": ["Unlock"], "cpu": _RGB_TASKS, "paper": _RGB_TASKS},
+        ["elsllm_random_lm", "elsllm_zero_belief"],
+        {"smoke": 640, "cpu": by_task(_RGB_TASKS, 600_000, 300_000),
+         "paper": by_task(_RGB_TASKS, 2000 * EPOCH, 1000 * EPOCH)},
+        ["env_options={obs_mode: rgb}"],
+    ),
     "fig7": Experiment(
         "fig7", "Figure 7: Procgen (memory mode)", {"smoke": ["procgen:maze"], "cpu": PROCGEN, "paper": PROCGEN},
         ["ppo", "lstm_ppo", "helm", "elsllm"], {"smoke": 256, "cpu": 50_000, "paper": 25_000_000},
@@ -108,6 +127,10 @@ EXPERIMENTS = {
     ),
 }
 DERIVED = {"table1": "fig6", "table2": "fig6"}  # tables read the runs of a figure
+#: opt-in experiments beyond the paper's claims, and the experiment whose ELSLLM cells each
+#: is set against (``None``: its own)
+OPT_IN = {"fig6rgb": None, "pretraining": "fig6", "pretrainingrgb": "fig6rgb"}
+CONTROLS = ("elsllm_random_lm", "elsllm_zero_belief")  # the pre-training controls (issue 47)
 PAPER_CLAIMS = ("fig5", "fig6", "table1", "fig7", "fig8", "table2")  # REPORT.md has a verdict for each, run or not
 #: the paper's Table 1: DTQN's final return, mean and std over its seeds
 PAPER_TABLE1 = {"DoorKey-5x5": (0.94, 0.0), "DoorKey-6x6": (0.31, 0.29), "Dynamic-Obstacles-Random-6x6": (0.94, 0.0),

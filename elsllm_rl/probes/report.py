@@ -101,12 +101,17 @@ SUMMARY_FEATURES = ("token (memory-free)", "frame stack k=4", "frame stack k=16"
                     "ELSLLM h_t, random LM weights", "HELM h_t", "token + ELSLLM h_t", "ELSLLM h_t, jl scale")
 
 
-def summarize(dirs: list[pathlib.Path]) -> str:
+def summarize(dirs: list[pathlib.Path], features: tuple[str, ...] = SUMMARY_FEATURES, grid: bool = True) -> str:
     """One table over tasks: each feature set's mean normalised probe score.
 
     A target's normalised score is ``(score - chance) / (1 - chance)``: 0 at chance, 1 for
     a perfect probe (R²'s chance is about 0, so it is about R² itself). Targets that are
     constant, or whose chance is at least 0.98 (nearly constant in the data), are left out.
+
+    Args:
+        dirs: one probe study's output folder per task (its ``probes.csv``).
+        features: the feature sets (rows), in order.
+        grid: add the row of the best h_t of the beta x layer grid.
     """
     lines = ["| feature set | " + " | ".join(d.name for d in dirs) + " |",
              "| --- | " + " | ".join("---" for _ in dirs) + " |"]
@@ -121,9 +126,11 @@ def summarize(dirs: list[pathlib.Path]) -> str:
                 continue
             scores.setdefault(r["feature"], []).append((score - chance) / (1 - chance))
         per_dir.append({k: sum(v) / len(v) for k, v in scores.items()})
-    for feature in SUMMARY_FEATURES:
+    for feature in features:
         lines.append(f"| {feature} | " + " | ".join(
             f"{m[feature]:.2f}" if feature in m else "—" for m in per_dir) + " |")
+    if not grid:
+        return "\n".join(lines) + "\n"
     best = []
     for m in per_dir:
         grid = {k: v for k, v in m.items() if k.startswith("h_t beta=") or k == "ELSLLM h_t"}

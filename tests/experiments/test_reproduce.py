@@ -95,7 +95,8 @@ def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
         (run / "summary.json").write_text(f'{{"frames": {frames}}}')
     assert print_plan("cpu", ["fig8"], 2, None, tmp_path / "all") == 0
     assert "left: nothing; every run of the plan is finished" in capsys.readouterr().out
-    with pytest.raises(ValueError, match="unknown experiment\\(s\\) fig9"):
+    with pytest.raises(ValueError, match="unknown experiment\\(s\\) fig9; accepted: fig5, fig6, fig6rgb, fig7, fig8, "
+                       "pretraining, pretrainingrgb, table1, table2"):
         reproduce.resolve_only("fig6,fig9")
 
 
@@ -227,6 +228,35 @@ def test_the_rgb_section_sets_each_agent_against_its_symbolic_runs(tmp_path):
     assert "| DoorKey-5x5 | ppo | 0.960 (5) | 0.450 (5) | lower (-0.510" in section
     assert "| DoorKey-5x5 | elsllm | 0.958 (5) | 0.958 (5) | level within ±" in section
     assert "| Unlock | ppo |" not in section and "| DoorKey-5x5 | helm |" not in section  # run on one view or none
+
+
+def test_what_pretraining_buys_sets_figure6s_elsllm_against_the_two_controls(tmp_path):
+    out = tmp_path / "out"
+    finals = {  # pre-training ahead of no belief, level with a random-weight LM
+        ("fig6", "elsllm"): [0.96, 0.95, 0.96, 0.97, 0.96],
+        ("fig6", "ppo"): [0.10, 0.10, 0.10, 0.10, 0.10],  # another agent of fig6: not part of the section
+        ("pretraining", "elsllm_random_lm"): [0.96, 0.96, 0.95, 0.96, 0.97],
+        ("pretraining", "elsllm_zero_belief"): [0.50, 0.40, 0.45, 0.45, 0.45],
+    }
+    for env in ("DoorKey-5x5", "Unlock"):
+        for (exp, agent), values in finals.items():
+            for seed, value in enumerate(values):
+                run = out / exp / f"{agent}_{env}_s{seed}"
+                run.mkdir(parents=True)
+                (run / "summary.json").write_text(json.dumps({"env": env, "agent": agent, "final_return": value}))
+    probes = tmp_path / "probes" / "Unlock"
+    probes.mkdir(parents=True)
+    (probes / "probes.csv").write_text('feature,target,score,chance\nELSLLM h_t,pos_x,0.5,0.0\n'
+                                       '"ELSLLM h_t, random LM weights",pos_x,0.6,0.0\n')
+    text = report.write_report("cpu", out, ["pretraining"]).read_text()
+    section = text.split("### What pre-training buys")[1].split("### Table 2")[0]
+    assert "| DoorKey-5x5 | level within ±" in section and "| elsllm vs elsllm_random_lm | elsllm vs elsllm_zero" \
+        in section
+    assert "ahead (+0.510, p 0.032)" in section  # Holm over the family of four comparisons: 4 x 0.008
+    assert "**ELSLLM ahead of a random-weight LM somewhere and behind it nowhere: inconclusive at this budget" \
+        " (2 of 7 tasks decided).**" in section
+    assert "| elsllm_zero_belief | 1.00 |" in section and "| elsllm_random_lm | 0.5" in section
+    assert "| ELSLLM h_t, random LM weights | 0.60 |" in section and "ppo" not in section
 
 
 def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path):
