@@ -32,3 +32,29 @@ def test_recurrent_mode_replays_what_collection_computed(skip):
     with torch.no_grad(), set_recurrent_mode(True):
         out = net.actor(replay)
     torch.testing.assert_close(out["logits"], data["logits"], atol=1e-5, rtol=1e-5)
+
+
+def test_gae_bootstraps_from_the_values_the_collector_would_have_computed():
+    """GAE in recurrent mode: V(s_t) and V(s_{t+1}) over whole sequences, with episodes ending
+    inside them, equal the critic's step-by-step values (the LSTM reset where an episode starts,
+    not carried over from the episode before)."""
+    from torchrl.objectives.value import GAE
+
+    torch.manual_seed(0)
+    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16"])
+    env = make_agent_env(cfg, 3, 0)
+    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
+    collector = Collector(env, net.value_policy, frames_per_batch=3 * 60, total_frames=3 * 60)
+    data = next(iter(collector))
+    collector.shutdown()
+    done = data["next", "done"].squeeze(-1)
+    assert done[:, :-1].sum() > 3, "needs episodes ending inside the sequences"
+    step_values = data["state_value"].clone()
+    data = data.exclude("state_value")
+    advantage = GAE(gamma=0.99, lmbda=0.95, value_network=net.critic, average_gae=False, deactivate_vmap=True)
+    with torch.no_grad(), set_recurrent_mode(True):
+        advantage(data)
+    torch.testing.assert_close(data["state_value"], step_values, atol=1e-5, rtol=1e-5)
+    following = ~done[:, :-1]  # V(s_{t+1}) is the next step's V(s) wherever the episode goes on
+    torch.testing.assert_close(data["next", "state_value"][:, :-1][following], step_values[:, 1:][following],
+                               atol=1e-5, rtol=1e-5)
