@@ -15,7 +15,7 @@ from elsllm_rl.analysis.statistics import detectable_difference, holm, permutati
 __all__ = [
     "ALPHA", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison", "against_paper", "all_ahead",
     "best_or_on_par", "compare", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
-    "lowest_first", "mixed_against", "plateaued", "pretraining_helps",
+    "lowest_first", "mixed_against", "plateaued", "pretraining_helps", "seeds_for_family",
 ]
 
 #: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's
@@ -47,6 +47,10 @@ class Comparison:
             these seeds and this spread (so *level* reads *level within ±detectable*).
         seeds: the two seed counts.
         frames: the frames of the runs (for *still rising at N frames*).
+        spread: the pooled standard deviation of the seeds' returns.
+        family: the comparisons of the claim it was read in (:func:`in_family`; 1 alone).
+        needed: in a family, the seeds a side at which the exact test can reach Holm's
+            strictest level (``ALPHA / family``); 0 alone.
     """
 
     verdict: str
@@ -55,6 +59,9 @@ class Comparison:
     detectable: float = math.nan
     seeds: tuple[int, int] = (0, 0)
     frames: int | None = None
+    spread: float = math.nan
+    family: int = 1
+    needed: int = 0
 
     @property
     def decided(self) -> bool:
@@ -98,13 +105,28 @@ def compare(a: list[float], b: list[float], margin: float = PRACTICAL_MARGIN, al
     spread = math.sqrt(((len(a) - 1) * _var(a) + (len(b) - 1) * _var(b)) / max(len(a) + len(b) - 2, 1))
     detectable = max(detectable_difference(spread, len(a), len(b), alpha), margin)
     if rising:
-        return Comparison("still rising", difference, seeds=seeds, detectable=detectable, frames=frames)
+        return Comparison("still rising", difference, seeds=seeds, detectable=detectable, frames=frames, spread=spread)
     p = permutation_test(a, b)
-    return Comparison(_decide(difference, p, margin, alpha), difference, p, detectable, seeds, frames)
+    return Comparison(_decide(difference, p, margin, alpha), difference, p, detectable, seeds, frames, spread)
 
 
 def _var(x: list[float]) -> float:
     return statistics.variance(x) if len(x) > 1 else 0.0
+
+
+def seeds_for_family(size: int, alpha: float = ALPHA) -> int:
+    """The fewest seeds a side (equal sides) at which the exact permutation test can reach
+    ``alpha / size``, Holm's strictest level in a family of ``size`` comparisons: below it no
+    comparison of the family can be called, however large the difference.
+
+    Examples:
+        >>> seeds_for_family(1), seeds_for_family(2), seeds_for_family(21), seeds_for_family(28)
+        (4, 5, 6, 7)
+    """
+    n = 2
+    while 2 / math.comb(2 * n, n) >= alpha / size:
+        n += 1
+    return n
 
 
 def in_family(comparisons: dict, margin: float = PRACTICAL_MARGIN, alpha: float = ALPHA) -> dict:
@@ -112,18 +134,38 @@ def in_family(comparisons: dict, margin: float = PRACTICAL_MARGIN, alpha: float 
     chance of any false *ahead* or *behind* in the claim stays at ``alpha``; the others as
     they are.
 
+    Each re-read comparison's ``detectable`` difference is the one found 80% of the time at
+    Holm's strictest level, ``alpha`` over the family's size (what a call of the family needs
+    first). A comparison whose seeds can never reach that level (5 against 5 in a family of
+    21: the smallest p of 252 splits is 0.0079) is *too few seeds* rather than *level*, with
+    the seeds it needs (``needed``).
+
     Examples:
-        >>> fam = {"t1": Comparison("ahead", 0.2, 0.008), "t2": Comparison("ahead", 0.1, 0.03)}
+        >>> six = {"seeds": (6, 6)}
+        >>> fam = {"t1": Comparison("ahead", 0.2, 0.008, **six), "t2": Comparison("ahead", 0.1, 0.03, **six)}
         >>> {k: c.verdict for k, c in in_family(fam).items()}
         {'t1': 'ahead', 't2': 'ahead'}
-        >>> in_family({**fam, "t3": Comparison("level", 0.0, 0.9)})["t2"].verdict  # 0.03 x 2 > 0.05
+        >>> in_family({**fam, "t3": Comparison("level", 0.0, 0.9, **six)})["t2"].verdict  # 0.03 x 2 > 0.05
         'level'
+        >>> c = in_family({t: Comparison("ahead", 0.5, 0.008, seeds=(5, 5)) for t in range(21)})[0]
+        >>> c.verdict, c.needed
+        ('too few seeds', 6)
     """
     decided = {k: c for k, c in comparisons.items() if c.decided}
+    size = len(decided)
     adjusted = holm({k: c.p for k, c in decided.items()})
     out = dict(comparisons)
     for key, c in decided.items():
-        out[key] = replace(c, p=adjusted[key], verdict=_decide(c.difference, adjusted[key], margin, alpha))
+        n_a, n_b = c.seeds
+        if size > 1 and 2 / math.comb(n_a + n_b, n_a) >= alpha / size:
+            out[key] = replace(c, verdict="too few seeds", p=adjusted[key], detectable=math.inf, family=size,
+                               needed=seeds_for_family(size, alpha))
+            continue
+        detectable = c.detectable
+        if size > 1 and not math.isnan(c.spread):
+            detectable = max(detectable_difference(c.spread, n_a, n_b, alpha / size), margin)
+        out[key] = replace(c, p=adjusted[key], verdict=_decide(c.difference, adjusted[key], margin, alpha),
+                           detectable=detectable, family=size)
     return out
 
 

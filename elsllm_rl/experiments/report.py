@@ -136,6 +136,9 @@ def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
         return f"{word} ({c.difference:+.3f}, p {c.p:.3f})"
     if c.verdict == "level":
         return f"{word} within ±{c.detectable:.2f} ({c.difference:+.3f}, p {c.p:.2f})"
+    if c.verdict == "too few seeds" and c.needed:
+        return (f"{word} for a family of {c.family} ({c.seeds[0]} and {c.seeds[1]}; needs {c.needed} a side; "
+                f"{c.difference:+.3f})")
     if c.verdict == "too few seeds":
         return f"{word} ({c.seeds[0]} and {c.seeds[1]}; {c.difference:+.3f})"
     if c.verdict == "still rising":
@@ -343,8 +346,12 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "adjustment over the claim's family of comparisons (so the chance of any false call in a claim stays "
               f"at {ALPHA}) and the difference is at least {PRACTICAL_MARGIN} (about 3 steps of a MiniGrid "
               "episode); *level within ±X* otherwise, X the difference the test finds 80% of the time at those "
-              f"seeds and that spread. A cell needs {MIN_SEEDS} seeds (*too few seeds* below: 3 against 3 can "
-              "never reach p 0.05), and a final-return verdict needs plateaued curves (*still rising at N frames*: "
+              f"seeds and that spread, at Holm's strictest level ({ALPHA} over the family's size). A cell needs "
+              f"{MIN_SEEDS} seeds (*too few seeds* below: 3 against 3 can never reach p 0.05), and more in a large "
+              "family: the smallest p of 5 against 5 is 2/252 = 0.0079, above 0.05/7, so a family of 7 to 28 "
+              "comparisons needs 6 or 7 seeds a side (`seeds_for_family`; *too few seeds for a family of M ... "
+              "needs K a side* says so, whatever the difference), and a final-return verdict needs plateaued curves "
+              "(*still rising at N frames*: "
               "the mean return of a cell's last 20% of frames above the 20% before by more than the margin and "
               "twice its standard error). The rule's false-call rate is measured on simulated agents at the "
               "spreads of these runs (`tests/experiments/test_claims.py`)."), ""]
@@ -357,8 +364,10 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         paper = {e: exp.frames_for(e, "paper") for e in exp.envs["paper"]}
         here = {e: exp.frames_for(e, budget) for e in exp.envs[budget]}
         scaled = "; ".join(f"{a}: x{k:g}" for a, k in exp.scale.get(budget, {}).items())
+        link = (f"[{prefix}{name}/]({prefix}{name}/README.md)" if (out / name / "README.md").is_file()
+                else f"not run here (`--experiments {name}`)")
         lines.append(f"| {exp.title} | {fmt(here)}{f' ({scaled})' if scaled else ''} | {fmt(paper)} | "
-                     f"{len(seeds_for(budget))} | [{prefix}{name}/]({prefix}{name}/README.md) |")
+                     f"{len(seeds_for(budget))} | {link} |")
     lines.append("")
 
     stale = {name: stale_runs(out / name, name, budget) for name in EXPERIMENTS if (out / name).is_dir()}

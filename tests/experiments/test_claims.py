@@ -97,3 +97,18 @@ def test_table2_needs_each_agents_seeds_to_show_the_lowest_error():
     assert claims.lowest_first({"a": low[:3], "best": low[:3]}, ["a", "best"], "best").endswith("(too few seeds)")
     assert claims.lowest_first({"best": low}, ["a", "best"], "best").endswith("(not run)")
     assert claims.lowest_first({"a": [x / 10 for x in low], "best": low}, ["a", "best"], "best") == "does not hold"
+
+
+def test_a_family_too_large_for_its_seeds_says_how_many_it_needs_instead_of_level():
+    rng = np.random.default_rng(0)
+    five = {t: claims.compare(list(rng.normal(0.9, 0.02, 5)), list(rng.normal(0.1, 0.02, 5))) for t in range(21)}
+    assert all(c.verdict == "ahead" for c in five.values())  # alone, each is a call
+    family = claims.in_family(five)
+    assert {c.verdict for c in family.values()} == {"too few seeds"}  # 2/252 x 21 > 0.05: none can be
+    assert family[0].needed == claims.seeds_for_family(21) == 6 and family[0].family == 21
+    six = {t: claims.compare(list(rng.normal(0.9, 0.02, 6)), list(rng.normal(0.1, 0.02, 6))) for t in range(21)}
+    assert {c.verdict for c in claims.in_family(six).values()} == {"ahead"}
+    # level reads the difference found at Holm's strictest level: wider than alone
+    alone = claims.compare(list(rng.normal(0.5, 0.2, 7)), list(rng.normal(0.5, 0.2, 7)))
+    fam = claims.in_family({t: alone for t in range(4)})[0]
+    assert fam.verdict == "level" and fam.detectable > alone.detectable and fam.family == 4

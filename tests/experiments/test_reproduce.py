@@ -312,7 +312,7 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
     section = report.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
     assert "**Verdict: holds.**" in section  # Maze and Caveflyer do not decide it
     assert "| procgen:miner | ahead (+2.000, p 0.017) |" in section  # Holm over the 8 comparisons made
-    assert "| procgen:caveflyer | level within ±0.35 (+0.000, p 1.00) |" in section
+    assert "| procgen:caveflyer | level within ±0.54 (+0.000, p 1.00) |" in section  # the power at 0.05 / 8
     means = section.split("Each agent's final return")[1]
     assert "| procgen:miner | 0.50 [0.00, 1.00] (4 episodes) | 3.25 [3.12, 3.38] (6), above random |" in means
     assert "| procgen:caveflyer | 1.10 [1.00, 1.20] (4 episodes) | 1.25 [1.12, 1.38] (6), level with random |" in means
