@@ -88,7 +88,7 @@ def plan(budget: str, only: list[str]) -> list[tuple[str, str, str, int, int]]:
         exp = EXPERIMENTS[name]
         for env in exp.envs[budget]:
             for agent in exp.agents:
-                for seed in seeds_for(budget):
+                for seed in seeds_for(budget, name, env, agent):
                     runs.append((name, env, agent, seed, exp.frames_for(env, budget, agent)))
     return runs
 

@@ -40,6 +40,7 @@ from elsllm_rl.experiments.specs import (
     PAPER_CLAIMS,
     PAPER_TABLE1,
     PAPER_TABLE2,
+    SPLIT_AGENTS,
     TABLE2_AGENTS,
     seeds_for,
 )
@@ -123,6 +124,20 @@ def read_aucs(results: pathlib.Path, skip=frozenset()) -> dict[tuple[str, str], 
 
 def _verdict_lines(title: str, claim: str, verdict: str, evidence: list[str]) -> list[str]:
     return [f"### {title}", "", f"**The paper's claim.** {claim}", "", f"**Verdict: {verdict}.**", "", *evidence, ""]
+
+
+def _seed_counts(budget: str, name: str) -> str:
+    """The seeds of an experiment's cells, as ``7 (10: ppo, elsllm on FourRooms, ...)``."""
+    exp = EXPERIMENTS[name]
+    base = exp.seeds[budget]
+    more: dict[int, list[str]] = {}
+    for env in exp.envs[budget]:
+        n = max(len(seeds_for(budget, name, env, a)) for a in exp.agents)
+        if n != base:
+            more.setdefault(n, []).append(env)
+    extra = "; ".join(f"{n} on {', '.join(envs)} for {', '.join(a for a in exp.agents if a in SPLIT_AGENTS)}"
+                      for n, envs in sorted(more.items()))
+    return f"{base} ({extra})" if extra else str(base)
 
 
 def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
@@ -355,7 +370,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "the mean return of a cell's last 20% of frames above the 20% before by more than the margin and "
               "twice its standard error). The rule's false-call rate is measured on simulated agents at the "
               "spreads of these runs (`tests/experiments/test_claims.py`)."), ""]
-    lines += ["| experiment | frames per run here | the paper's | seeds | results |", "| --- | --- | --- | --- | --- |"]
+    lines += ["| experiment | frames per run here | the paper's | seeds a cell (the plan) | results |",
+              "| --- | --- | --- | --- | --- |"]
 
     def fmt(d: dict[str, int]) -> str:
         return ", ".join(sorted({f"{v:,}" for v in d.values()}))
@@ -365,9 +381,9 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         here = {e: exp.frames_for(e, budget) for e in exp.envs[budget]}
         scaled = "; ".join(f"{a}: x{k:g}" for a, k in exp.scale.get(budget, {}).items())
         link = (f"[{prefix}{name}/]({prefix}{name}/README.md)" if (out / name / "README.md").is_file()
-                else f"not run here (`--experiments {name}`)")
+                else f"not run here (`--only {name}`)")
         lines.append(f"| {exp.title} | {fmt(here)}{f' ({scaled})' if scaled else ''} | {fmt(paper)} | "
-                     f"{len(seeds_for(budget))} | {link} |")
+                     f"{_seed_counts(budget, name)} | {link} |")
     lines.append("")
 
     stale = {name: stale_runs(out / name, name, budget) for name in EXPERIMENTS if (out / name).is_dir()}

@@ -64,8 +64,10 @@ def experiment_jobs(budget: str, only: list[str], root: pathlib.Path, out: pathl
     for name in sorted({DERIVED.get(n, n) for n in only}):
         exp = EXPERIMENTS[name]
         for env in exp.envs[budget]:
-            for seed in seeds_for(budget):
+            for seed in range(max(len(seeds_for(budget, name, env, a)) for a in exp.agents)):
                 for agent in exp.agents:
+                    if seed not in seeds_for(budget, name, env, agent):
+                        continue
                     jobs += grid_jobs([env], [agent], [seed], exp.frames_for(env, budget, agent), root / name,
                                       run_overrides(budget, name, agent, tuned, extra), parallel, results=out / name)
     return jobs

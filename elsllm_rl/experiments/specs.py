@@ -6,9 +6,27 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 __all__ = [
-    "BUDGETS", "CONTROLS", "DERIVED", "EPOCH", "EXPERIMENTS", "LONG_TASKS", "MINIGRID", "OPT_IN", "PAPER_CLAIMS",
-    "PAPER_TABLE1", "PAPER_TABLE2", "PROCGEN", "RANDOM_EPISODES", "RANDOM_SEED", "SMOKE", "TABLE2_AGENTS",
-    "Experiment", "by_task", "seeds_for",
+    "BUDGETS",
+    "CONTROLS",
+    "DERIVED",
+    "EPOCH",
+    "EXPERIMENTS",
+    "LONG_TASKS",
+    "MINIGRID",
+    "OPT_IN",
+    "PAPER_CLAIMS",
+    "PAPER_TABLE1",
+    "PAPER_TABLE2",
+    "PROCGEN",
+    "RANDOM_EPISODES",
+    "RANDOM_SEED",
+    "SMOKE",
+    "SPLIT_AGENTS",
+    "SPLIT_TASKS",
+    "TABLE2_AGENTS",
+    "Experiment",
+    "by_task",
+    "seeds_for",
 ]
 
 MINIGRID = ["DoorKey-5x5", "DoorKey-6x6", "Dynamic-Obstacles-Random-6x6", "FourRooms", "KeyCorridorS3R1",
@@ -21,6 +39,12 @@ BUDGETS = ("smoke", "cpu", "paper")
 SMOKE = ["lm=tiny", "window=16", "num_envs=2", "rollout_len=16", "minibatches=2", "epochs=1", "features=16",
          "dtqn_prefill=32", "dtqn_context=8", "dtqn_buffer=2048", "dtqn_batch=4", "dtqn_target_update_frames=64",
          "dtqn_updates_per_step=0.0625"]
+
+#: the tasks where seeds split between solving and failing at the cpu budget, and the agents
+#: whose cells there take 10 seeds (issue 46)
+SPLIT_TASKS = frozenset({"DoorKey-6x6", "KeyCorridorS3R1", "RedBlueDoors-6x6", "FourRooms"})
+SPLIT_AGENTS = frozenset({"ppo", "lstm_ppo", "helm", "elsllm"})
+SPLIT_SEEDS = 10
 
 #: frames per run: one number for every task, or a number per task
 Frames = int | Mapping[str, int]
@@ -49,6 +73,13 @@ class Experiment:
         overrides: train overrides of every run (``env_options={obs_mode: symbolic}``).
         scale: budget -> agent -> frame scale (DTQN's half budget on the CPU).
         threshold: the return of the results table's "frames to return" column.
+        seeds: budget -> seeds of a cell (:func:`seeds_for`): at least
+            :data:`~elsllm_rl.experiments.claims.MIN_SEEDS`, and enough for the exact test to
+            reach Holm's strictest level over the claim's family
+            (:func:`~elsllm_rl.experiments.claims.seeds_for_family`); 10 on the split tasks.
+        family: the comparisons of the experiment's claim (Holm's family): each of the
+            experiment's tasks times the agents ELSLLM is set against.
+        split: the tasks whose cells of :data:`SPLIT_AGENTS` take :data:`SPLIT_SEEDS` seeds.
     """
 
     name: str
@@ -59,6 +90,14 @@ class Experiment:
     overrides: list[str] = field(default_factory=list)
     scale: dict[str, dict[str, float]] = field(default_factory=dict)
     threshold: float = 0.8
+    seeds: dict[str, int] = field(default_factory=lambda: {"smoke": 1, "cpu": 5, "paper": 5})
+    family: int | None = None
+    split: frozenset[str] = frozenset()
+
+    def family_size(self, budget: str) -> int:
+        """The comparisons of the claim at ``budget``: ``family`` where given, else every task
+        times every agent but ELSLLM."""
+        return self.family or len(self.envs[budget]) * len([a for a in self.agents if a != "elsllm"])
 
     def frames_for(self, env: str, budget: str, agent: str | None = None) -> int:
         value = self.frames[budget]
@@ -83,6 +122,8 @@ EXPERIMENTS = {
         # DTQN's update (32 slices x 50 steps through its transformer) makes it ~8x slower a
         # frame than ELSLLM here: half the frames at the cpu budget, said in every table
         scale={"cpu": {"dtqn": 0.5}},
+        # 7 x 4 = 28 comparisons: 5 against 5 (smallest p 2/252) cannot reach 0.05 / 28; 7 can
+        seeds={"smoke": 1, "cpu": 7, "paper": 7}, split=SPLIT_TASKS,
     ),
     # not in the paper's list: its own observation (the RGB partial view, 56x56) on three of
     # Figure 6's tasks, where the perceptual encoder is weaker (issue 14); opt in with --only
@@ -104,6 +145,7 @@ EXPERIMENTS = {
         {"smoke": 640, "cpu": by_task(MINIGRID, 600_000, 300_000),
          "paper": by_task(MINIGRID, 2000 * EPOCH, 1000 * EPOCH)},
         ["env_options={obs_mode: symbolic}"],
+        seeds={"smoke": 1, "cpu": 6, "paper": 6}, family=14,  # 7 tasks x 2 controls
     ),
     "pretrainingrgb": Experiment(
         "pretrainingrgb", "What pre-training buys on the RGB partial view (three tasks)",
@@ -112,6 +154,7 @@ EXPERIMENTS = {
         {"smoke": 640, "cpu": by_task(_RGB_TASKS, 600_000, 300_000),
          "paper": by_task(_RGB_TASKS, 2000 * EPOCH, 1000 * EPOCH)},
         ["env_options={obs_mode: rgb}"],
+        family=6,  # 3 tasks x 2 controls
     ),
     "fig7": Experiment(
         "fig7", "Figure 7: Procgen (memory mode)", {"smoke": ["procgen:maze"], "cpu": PROCGEN, "paper": PROCGEN},
@@ -119,6 +162,9 @@ EXPERIMENTS = {
         # MiniGrid's 0.8 would be a twelfth of a level here: each of the four games pays 10 for
         # completing one, so 5 is completing it about half the time
         threshold=5.0,
+        # at 0.2% of the paper's frames its verdict is inconclusive by budget alone (issue 46):
+        # 3 seeds at the cpu budget; the paper's budget needs 6 for its 12 comparisons
+        seeds={"smoke": 1, "cpu": 3, "paper": 6},
     ),
     "fig8": Experiment(
         "fig8", "Figure 8: the ablations on Unlock", {"smoke": ["Unlock"], "cpu": ["Unlock"], "paper": ["Unlock"]},
@@ -144,6 +190,22 @@ RANDOM_EPISODES = {"smoke": 2, "cpu": 96, "paper": 96}
 RANDOM_SEED = 1_000_000  # evaluation's seed: levels apart from every training seed's
 
 
-def seeds_for(budget: str) -> list[int]:
-    """The seeds of every cell at ``budget``."""
-    return [0] if budget == "smoke" else [0, 1, 2]
+def seeds_for(budget: str, experiment: str | None = None, env: str | None = None,
+              agent: str | None = None) -> list[int]:
+    """The seeds of a cell: the experiment's count at ``budget``, :data:`SPLIT_SEEDS` for
+    the agents of :data:`SPLIT_AGENTS` on the experiment's split tasks (Figure 6's
+    :data:`SPLIT_TASKS`: seeds split between solving and failing there, issue 46); without an
+    experiment, the fewest any experiment's cell gets.
+
+    Examples:
+        >>> len(seeds_for("cpu", "fig6", "Unlock", "ppo")), len(seeds_for("cpu", "fig6", "FourRooms", "ppo"))
+        (7, 10)
+        >>> len(seeds_for("cpu", "fig8", "Unlock", "elsllm")), seeds_for("smoke", "fig6", "FourRooms", "ppo")
+        (5, [0])
+    """
+    if experiment is None:
+        return list(range(min(e.seeds[budget] for e in EXPERIMENTS.values())))
+    count = EXPERIMENTS[experiment].seeds[budget]
+    if budget != "smoke" and env in EXPERIMENTS[experiment].split and agent in SPLIT_AGENTS:
+        count = max(count, SPLIT_SEEDS)
+    return list(range(count))

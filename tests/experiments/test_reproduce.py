@@ -61,7 +61,10 @@ def test_table1_sets_dtqn_beside_the_papers_numbers_and_needs_the_three_long_tas
 
 def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     runs = plan.plan("cpu", ["fig5", "fig6", "fig7", "fig8", "table1", "table2"])
-    assert len(runs) == 3 * 3 + 7 * 5 * 3 + 4 * 4 * 3 + 3 * 3
+    # 5 seeds a cell; Figure 6's 7 (28 comparisons), 10 for the four compared agents on its
+    # four split tasks; Figure 7's 3 (inconclusive by budget alone)
+    fig6 = 7 * 5 * 7 + 4 * 4 * (10 - 7)
+    assert len(runs) == 3 * 5 + fig6 + 4 * 4 * 3 + 3 * 5
     frames = {(exp, env, agent): f for exp, env, agent, _, f in runs}
     assert frames[("fig6", "Unlock", "elsllm")] == 600_000 and frames[("fig6", "DoorKey-5x5", "ppo")] == 300_000
     assert frames[("fig6", "Unlock", "dtqn")] == 300_000  # half at the cpu budget
@@ -71,7 +74,7 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     assert paper[("fig7", "procgen:miner", "elsllm")] == 25_000_000
     out = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--dry-run"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120, check=True).stdout
-    assert "CPU-hours" in out and "total: 171 runs" in out  # the left: line counts the committed ones out
+    assert "CPU-hours" in out and "total: 371 runs" in out  # the left: line counts the committed ones out
     assert " runs not finished" in out or "left: nothing" in out
 
 
@@ -86,7 +89,7 @@ def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
     left = print_plan("cpu", ["fig6"], 2, tmp_path / "runs", tmp_path / "out")
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if "DoorKey-5x5" in line and " ppo " in line)
-    assert row.split()[3:5] == ["3", "2"] and "left: 103 runs not finished" in out
+    assert row.split()[3:5] == ["7", "2"] and "left: 291 runs not finished" in out
     assert 0 < left < print_plan("cpu", ["fig6"], 2)
     capsys.readouterr()
     for _, env, agent, seed, frames in plan.plan("cpu", ["fig8"]):  # every run finished: nothing left
@@ -123,15 +126,15 @@ def test_the_dry_run_clocks_randommaze_by_its_own_runs_once_committed(capsys, mo
         return float(row.split()[-1])
 
     monkeypatch.setattr(plan, "measured_fps", lambda results: {("ppo", "grid"): 1000.0})
-    assert ppo_hours() == round(3 * 300_000 / 1000 / 3600, 1)  # no RandomMaze run yet: the grid's clock
+    assert ppo_hours() == round(5 * 300_000 / 1000 / 3600, 1)  # no RandomMaze run yet: the grid's clock
     monkeypatch.setattr(plan, "measured_fps", lambda results: {("ppo", "grid"): 1000.0, ("ppo", "randommaze"): 250.0})
-    assert ppo_hours() == 1.0
+    assert ppo_hours() == round(5 * 300_000 / 250 / 3600, 1)
     # an agent with none of its own RandomMaze runs: its symbolic rate times the others' RandomMaze/symbolic ratio
     monkeypatch.setattr(plan, "measured_fps", lambda results: {("elsllm", "grid"): 1000.0, ("ppo", "grid"): 1000.0,
                                                             ("ppo", "randommaze"): 250.0})
     print_plan("cpu", ["fig5"], 2)
     row = next(line for line in capsys.readouterr().out.splitlines() if " elsllm " in line)
-    assert float(row.split()[-1]) == 1.0
+    assert float(row.split()[-1]) == round(5 * 300_000 / 250 / 3600, 1)
 
 
 def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path, monkeypatch):
@@ -162,7 +165,7 @@ def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path)
     (committed / "summary.json").write_text('{"frames": 300000}')
     todo = reproduce.experiment_jobs("cpu", ["table1"], tmp_path / "runs", tmp_path / "out", 2)
     names = [job.run.path.name for job in todo]
-    assert len(names) == 7 * 5 * 3 - 1 and "ppo_DoorKey-5x5_s0" not in names
+    assert len(names) == 7 * 5 * 7 + 4 * 4 * 3 - 1 and "ppo_DoorKey-5x5_s0" not in names
     tasks = [name.split("_")[-2] for name in names]
     assert tasks == sorted(tasks, key=specs.MINIGRID.index)  # one task's runs before the next task's
     cmd = todo[names.index("dtqn_DoorKey-5x5_s0")].command()
@@ -175,7 +178,7 @@ def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path)
         cmd = job.command()
         assert cmd.index("device=auto") < cmd.index("device=cpu")
         assert "settings=tuned" in cmd  # the ablations at ELSLLM's sweep choice (tuned.yaml same_as), as ELSLLM
-    assert len(todo) == 9
+    assert len(todo) == 3 * 5  # three agents, five seeds
 
 
 def test_each_figure_title_states_its_budget_and_procgen_its_own_threshold(tmp_path, monkeypatch):
