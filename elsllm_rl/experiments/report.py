@@ -444,9 +444,11 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.",
             **curves("fig7"))
         # the Caveflyer half of the claim has no threshold in the paper: the returns are shown, not judged
-        lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets), beside the uniform-random "
-                   "policy's (over its episodes, on levels apart from the training seeds'): an agent *above random* "
-                   "has learned something by this budget. The verdict is on Dodgeball and Miner. The Caveflyer half "
+        lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets; a percentile interval "
+                   "over 3 seeds covers about 75%, not 95%), beside the uniform-random policy's (over its episodes, "
+                   "on levels apart from the training seeds'): an agent *above random* (its seeds against the "
+                   "policy's episodes by the permutation test, unadjusted: descriptive) has learned something by "
+                   "this budget. The verdict is on Dodgeball and Miner. The Caveflyer half "
                    "of the claim (every method fails) is not judged: the paper sets no return below which a method "
                    "fails, and far short of the paper's budget a return level with random does not tell failing "
                    "from not having learned yet."), "",
@@ -492,8 +494,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "",
             (
                 "Each agent's final return on the two views (mean over seeds), and the RGB view against the "
-                "symbolic one (higher or lower when the interval of the difference excludes 0 and it is at "
-                f"least {PRACTICAL_MARGIN}):"
+                "symbolic one by the same rule (*higher* or *lower* in place of ahead and behind; the rows one "
+                "family):"
             ),
             "",
             *_view_rows(finals, symbolic, rgb_envs, rgb_agents),
