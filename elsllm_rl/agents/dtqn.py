@@ -15,7 +15,14 @@ from elsllm_rl.agents.dtqn_loss import DTQNLoss
 from elsllm_rl.device import resolve_device
 from elsllm_rl.modules.dtqn import DTQNContextActor, DTQNetwork, DTQNSequenceQ
 
-__all__ = ["DTQNAgent", "build", "env_transforms", "validate"]
+__all__ = ["EPS_SCHEDULES", "DTQNAgent", "build", "env_transforms", "epsilon_at", "validate"]
+
+#: ``geometric``: DTQN's code (kevslinger/DTQN@9f8d72b ``utils/epsilon_anneal.py``,
+#: ``LinearAnneal.anneal``: ``val = max(min, val - (val - min) / duration)`` each step, set up
+#: in ``run.py`` as ``LinearAnneal(1.0, 0.1, num_steps // 10)``), which is a geometric decay
+#: despite its name (0.43 after ``duration`` steps); ``linear``: a straight line to the end
+#: value over ``duration`` steps (TorchRL's ``EGreedyModule``; this project's runs before issue 45)
+EPS_SCHEDULES = ("geometric", "linear")
 
 #: DTQN's rule: one gradient step per environment step, from one process
 validate = one_process_only("dtqn", "updates once per environment step from one process")
@@ -33,6 +40,9 @@ class DTQNAgent:
         loss: the Q-learning loss; it holds the trained parameters (shared with ``policy``)
             and the target network's.
         eps_end: the final epsilon (what evaluation explores with when sampling).
+        eps_start: epsilon before any anneal.
+        eps_duration: the schedule's duration in anneals (env frames past the prefill).
+        eps_schedule: one of :data:`EPS_SCHEDULES`.
     """
 
     net: DTQNetwork
@@ -41,6 +51,9 @@ class DTQNAgent:
     exploration: EGreedyModule
     loss: DTQNLoss
     eps_end: float = 0.1
+    eps_start: float = 1.0
+    eps_duration: int = 1
+    eps_schedule: str = "geometric"
 
     #: DTQN learns Q-values, not a state-value critic
     value_policy: TensorDictModuleBase | None = None
@@ -54,6 +67,13 @@ class DTQNAgent:
     def load_state_dict(self, state: dict) -> None:
         self.loss.load_state_dict(state["loss"])
 
+    def set_exploration(self, steps: int) -> float:
+        """Sets the acting policy's epsilon to its schedule's value after ``steps`` anneals
+        (env frames past the random prefill); returns it."""
+        eps = epsilon_at(steps, self.eps_start, self.eps_end, self.eps_duration, self.eps_schedule)
+        self.exploration.eps.fill_(eps)
+        return eps
+
     def evaluation_policy(self) -> TensorDictModuleBase:
         self.exploration.eps.fill_(self.eps_end)
         return self.policy.eval()
@@ -62,6 +82,24 @@ class DTQNAgent:
         self.loss.to(device)
         self.policy.to(device)
         return self
+
+
+def epsilon_at(steps: int, start: float, end: float, duration: int, schedule: str = "geometric") -> float:
+    """Epsilon after ``steps`` anneals of ``schedule`` (:data:`EPS_SCHEDULES`).
+
+    Examples:
+        >>> round(epsilon_at(0, 1.0, 0.1, 1000), 3), round(epsilon_at(1000, 1.0, 0.1, 1000), 3)
+        (1.0, 0.431)
+        >>> epsilon_at(500, 1.0, 0.1, 1000, "linear"), epsilon_at(5000, 1.0, 0.1, 1000, "linear")
+        (0.55, 0.1)
+    """
+    if schedule not in EPS_SCHEDULES:
+        raise ValueError(f"dtqn_eps_schedule must be one of {', '.join(EPS_SCHEDULES)}, got {schedule!r}")
+    duration = max(int(duration), 1)
+    if schedule == "linear":
+        return max(end, start - (start - end) * steps / duration)
+    # the reference's loop, val -= (val - min) / duration, in closed form (duration 1 reaches min at once)
+    return end + (start - end) * (1.0 - 1.0 / duration) ** steps
 
 
 def env_transforms(cfg) -> list[Transform]:
@@ -81,16 +119,13 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
         shape, low, high, n_actions, context=cfg.dtqn_context, dim=cfg.dtqn_dim,
         layers=cfg.dtqn_layers, heads=cfg.dtqn_heads, obs_embed=cfg.dtqn_obs_embed, gating=cfg.dtqn_gating,
     ).to(device)
-    # epsilon anneals over the learning frames (after the random prefill), so a short run
-    # does not spend its whole schedule during the prefill; the training loop steps it
-    # only past dtqn_prefill
+    # epsilon anneals over the learning frames (after the random prefill), as the reference
+    # anneals over its num_steps, which follow its 50k prefill steps; the training loop sets
+    # it (DTQNAgent.set_exploration) from the frames past dtqn_prefill
     learning_frames = max(cfg.total_frames - cfg.dtqn_prefill, 1)
-    exploration = EGreedyModule(
-        action_spec,
-        eps_init=cfg.dtqn_eps_start,
-        eps_end=cfg.dtqn_eps_end,
-        annealing_num_steps=max(1, int(cfg.dtqn_eps_fraction * learning_frames)),
-    )
+    duration = max(1, int(cfg.dtqn_eps_fraction * learning_frames))
+    exploration = EGreedyModule(action_spec, eps_init=cfg.dtqn_eps_start, eps_end=cfg.dtqn_eps_end,
+                                annealing_num_steps=duration)
     policy = TensorDictSequential(
         DTQNContextActor(net),
         QValueModule(action_space="categorical"),
@@ -99,4 +134,5 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
     sequence_q = DTQNSequenceQ(net)
     loss = DTQNLoss(sequence_q, gamma=cfg.gamma, double=cfg.dtqn_double_q).to(device)
     return DTQNAgent(net=net, sequence_q=sequence_q, policy=policy, exploration=exploration, loss=loss,
-                     eps_end=float(cfg.dtqn_eps_end))
+                     eps_end=float(cfg.dtqn_eps_end), eps_start=float(cfg.dtqn_eps_start), eps_duration=duration,
+                     eps_schedule=getattr(cfg, "dtqn_eps_schedule", "geometric"))

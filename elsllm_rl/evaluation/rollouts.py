@@ -10,6 +10,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from elsllm_rl.evaluation.trained_agent import TrainedAgent
+from elsllm_rl.run.episodes import run_episodes
 
 __all__ = ["agent_view", "env_frame", "envs_for_episodes", "record_episode", "run_episodes"]
 
@@ -27,49 +28,6 @@ def envs_for_episodes(episodes: int, wanted: int) -> int:
         (16, 5, 2)
     """
     return max(d for d in range(1, max(1, min(wanted, episodes)) + 1) if episodes % d == 0)
-
-
-def run_episodes(env: EnvBase, policy, episodes: int, greedy: bool = True) -> dict[str, torch.Tensor]:
-    """Return, length and success of ``episodes`` complete episodes of ``policy`` on ``env``.
-
-    Every env of the batch plays the same number of episodes (``episodes`` must be a
-    multiple of the batch size), so short episodes are not over-counted by stopping at
-    the first ``episodes`` to finish. The env needs the
-    :class:`~elsllm_rl.transforms.EpisodeStatistics` entries (``make_env`` adds them).
-
-    Args:
-        env: the agent's env (``TrainedAgent.env``).
-        policy: the acting policy.
-        episodes: how many episodes in all.
-        greedy: the most likely action (``True``) or a sampled one.
-
-    Examples:
-        >>> from elsllm_rl.envs import make_env
-        >>> from torchrl.envs.utils import RandomPolicy
-        >>> env = make_env("DoorKey-5x5", num_envs=2, obs_mode="symbolic")
-        >>> out = run_episodes(env, RandomPolicy(env.action_spec), episodes=2, greedy=False)
-        >>> out["episode_return"].shape
-        torch.Size([2])
-    """
-    n = max(1, env.batch_size.numel())
-    if episodes < 1 or episodes % n:
-        raise ValueError(f"episodes={episodes} must be a positive multiple of the env batch size {n}")
-    quota = episodes // n
-    counts = torch.zeros(n, dtype=torch.long)
-    found: dict[str, list[torch.Tensor]] = {"episode_return": [], "episode_length": [], "episode_success": []}
-    with torch.no_grad(), set_exploration_type(_exploration(greedy)):
-        td = env.reset()
-        while bool((counts < quota).any()):
-            td = policy(td)
-            td, td_root = env.step_and_maybe_reset(td)
-            done = td.get(("next", "done")).reshape(n)
-            take = done & (counts < quota)
-            if bool(take.any()):
-                for key, values in found.items():
-                    values.append(td.get(("next", key)).reshape(n)[take].to(torch.float32))
-                counts += take.long()
-            td = td_root
-    return {key: torch.cat(values) for key, values in found.items()}
 
 
 def _gym_env(env: EnvBase):

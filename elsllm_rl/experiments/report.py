@@ -1,6 +1,7 @@
 """REPORT.md: a verdict for every claim of the paper, with the tables it rests on."""
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -78,13 +79,17 @@ def _summaries(results: pathlib.Path, skip=frozenset()):
             yield path
 
 
-def read_finals(results: pathlib.Path, skip=frozenset()) -> dict[tuple[str, str], list[float]]:
+def read_finals(results: pathlib.Path, skip=frozenset(), greedy: bool = False) -> dict[tuple[str, str], list[float]]:
     """Final returns per (env, agent); NaN where no episode ended in a run's final window
-    (``skip``: run directory names to leave out)."""
+    (``skip``: run directory names to leave out). ``greedy``: a run's greedy evaluation
+    episodes (``final_eval_return``, DTQN's protocol) where it has them, else its training
+    episodes'."""
     out: dict[tuple[str, str], list[float]] = {}
     for path in _summaries(results, skip):
         s = json.loads(path.read_text())
         value = s.get("final_return")
+        if greedy and s.get("final_eval_episodes"):
+            value = s.get("final_eval_return")
         out.setdefault((s["env"], s["agent"]), []).append(math.nan if value is None else float(value))
     return out
 
@@ -427,7 +432,13 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "LSTM-PPO exhibits mixed performance compared to memory-free PPO: outperforming on certain tasks while "
             "underperforming on others.",
             mixed_against(got, len(envs)), rows_l)
-        lines += _verdict_lines(*_table1(finals, envs))
+        lines += _verdict_lines(*_table1(section("fig6", functools.partial(read_finals, greedy=True)), envs))
+        dtqn_runs = [json.loads(p.read_text()) for p in _summaries(out / "fig6", frozenset(stale.get("fig6", {})))]
+        dtqn_runs = [r for r in dtqn_runs if r.get("agent") == "dtqn"]
+        greedy = sum(1 for r in dtqn_runs if r.get("final_eval_episodes"))
+        lines += [(f"DTQN's return is its greedy evaluation episodes' (epsilon 0, as its reference code scores it; "
+                   f"issue 45) where a run has them, else its training episodes' at its final epsilon: {greedy} of "
+                   f"the {len(dtqn_runs)} DTQN runs read here have greedy evaluations."), ""]
     if "fig5" in claims:
         lines += _ahead_claim(
             section("fig5"), ["RandomMaze"], ["ppo", "lstm_ppo"],

@@ -51,6 +51,10 @@ RUN_ONLY_KEYS = frozenset(
 #: or ``tuned`` (also the tuning sweep's choice for the agent and task family, tuned.yaml)
 SETTINGS = ("per_task", "tuned")
 
+#: the value a run whose config predates a key ran with, where today's default differs:
+#: DTQN's epsilon fell linearly before the reference's schedule became the default (issue 45)
+PREDATED = {"dtqn_eps_schedule": "linear"}
+
 #: values older runs wrote under names since changed: ``(key, old) -> new``
 LEGACY_VALUES = {("settings", "helm"): "per_task", ("jlp_scale", "seed"): "paper"}
 
@@ -60,6 +64,7 @@ _CHOICES = {
     "jlp_scale": ("paper", "jl"),
     "similarity": ("dot", "cosine"),
     "dtqn_gating": ("residual", "gru"),
+    "dtqn_eps_schedule": ("geometric", "linear"),
     "lm_dtype": ("float32", "bfloat16", "int8"),
     "settings": SETTINGS,
     "collector": ("local", "ray"),
@@ -369,7 +374,8 @@ def config_differences(saved: dict, now: dict) -> dict[str, tuple]:
 
     Run-only keys are left out, and the keys the agent does not read
     (:meth:`~elsllm_rl.agents.Agent.reads`: PPO's keys for DTQN, an LM's for an agent
-    without one); a key one of them predates counts at its ``train.yaml`` default, and a key
+    without one); a key one of them predates counts at the value such runs had
+    (:data:`PREDATED`) or else its ``train.yaml`` default, and a key
     ``train.yaml`` no longer has is ignored (it changes nothing today); values written under
     old names are read under the new ones.
 
@@ -388,7 +394,7 @@ def config_differences(saved: dict, now: dict) -> dict[str, tuple]:
     for key in sorted((set(a) | set(b)) & set(defaults)):
         if agent is not None and not agent.reads(key) and a.get("agent") == b.get("agent"):
             continue
-        va, vb = a.get(key, defaults[key]), b.get(key, defaults[key])
+        va, vb = a.get(key, PREDATED.get(key, defaults[key])), b.get(key, PREDATED.get(key, defaults[key]))
         if va != vb:
             out[key] = (va, vb)
     return out

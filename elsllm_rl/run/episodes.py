@@ -5,8 +5,10 @@ from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["EpisodeLog", "finished_episodes"]
+__all__ = ["EpisodeLog", "finished_episodes", "run_episodes"]
 
 
 def finished_episodes(data: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -61,3 +63,46 @@ class EpisodeLog:
     def load_state_dict(self, state: dict) -> None:
         self.frames, self.returns = list(state["frames"]), list(state["returns"])
         self.lengths, self.successes = list(state["lengths"]), list(state["successes"])
+
+
+def run_episodes(env: EnvBase, policy, episodes: int, greedy: bool = True) -> dict[str, torch.Tensor]:
+    """Return, length and success of ``episodes`` complete episodes of ``policy`` on ``env``.
+
+    Every env of the batch plays the same number of episodes (``episodes`` must be a
+    multiple of the batch size), so short episodes are not over-counted by stopping at
+    the first ``episodes`` to finish. The env needs the
+    :class:`~elsllm_rl.transforms.EpisodeStatistics` entries (``make_env`` adds them).
+
+    Args:
+        env: the agent's env (``TrainedAgent.env``).
+        policy: the acting policy.
+        episodes: how many episodes in all.
+        greedy: the most likely action (``True``) or a sampled one.
+
+    Examples:
+        >>> from elsllm_rl.envs import make_env
+        >>> from torchrl.envs.utils import RandomPolicy
+        >>> env = make_env("DoorKey-5x5", num_envs=2, obs_mode="symbolic")
+        >>> out = run_episodes(env, RandomPolicy(env.action_spec), episodes=2, greedy=False)
+        >>> out["episode_return"].shape
+        torch.Size([2])
+    """
+    n = max(1, env.batch_size.numel())
+    if episodes < 1 or episodes % n:
+        raise ValueError(f"episodes={episodes} must be a positive multiple of the env batch size {n}")
+    quota = episodes // n
+    counts = torch.zeros(n, dtype=torch.long)
+    found: dict[str, list[torch.Tensor]] = {"episode_return": [], "episode_length": [], "episode_success": []}
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC if greedy else ExplorationType.RANDOM):
+        td = env.reset()
+        while bool((counts < quota).any()):
+            td = policy(td)
+            td, td_root = env.step_and_maybe_reset(td)
+            done = td.get(("next", "done")).reshape(n)
+            take = done & (counts < quota)
+            if bool(take.any()):
+                for key, values in found.items():
+                    values.append(td.get(("next", key)).reshape(n)[take].to(torch.float32))
+                counts += take.long()
+            td = td_root
+    return {key: torch.cat(values) for key, values in found.items()}

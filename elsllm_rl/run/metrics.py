@@ -14,6 +14,7 @@ METRIC_COLUMNS = (
     "iteration", "frames", "fps", "episode_return", "episode_length", "success_rate", "episodes",
     "loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction",
     "lr", "ent_coef", "epsilon", "q_mean", "time_collect", "time_update",
+    "eval_return", "eval_episode_length", "eval_success_rate",  # greedy evaluation episodes (DTQN's protocol)
 )
 
 

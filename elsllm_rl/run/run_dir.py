@@ -145,8 +145,9 @@ class RunDir:
         """Writes the checkpoint atomically (with the RNG states)."""
         return save_checkpoint(self.path, state)
 
-    def finish(self, cfg: dict, frames: int, episodes: EpisodeLog) -> dict:
-        """Writes ``summary.json`` (the final-window figures) and ``curves.png``; returns the summary."""
+    def finish(self, cfg: dict, frames: int, episodes: EpisodeLog, extra: dict | None = None) -> dict:
+        """Writes ``summary.json`` (the final-window figures, then ``extra``'s) and
+        ``curves.png``; returns the summary."""
         summary = {
             "agent": cfg["agent"],
             "env": cfg["env"],
@@ -154,6 +155,7 @@ class RunDir:
             "frames": frames,
             "final_window": cfg["final_window"],
             **episodes.final(frames, cfg["final_window"]),
+            **(extra or {}),
             "run_dir": str(self.path),
         }
         write_json(self.path / self.SUMMARY, summary)

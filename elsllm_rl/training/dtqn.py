@@ -18,7 +18,7 @@ from torchrl.objectives import HardUpdate
 
 from elsllm_rl.agents import get_agent, make_agent_env
 from elsllm_rl.device import collector_devices, resolve_device
-from elsllm_rl.run import EpisodeLog, RunDir, finished_episodes
+from elsllm_rl.run import EpisodeLog, RunDir, finished_episodes, run_episodes
 from elsllm_rl.run.checkpoint import set_rng_states
 from elsllm_rl.run.metrics import mean_or_nan
 from elsllm_rl.training.threads import default_threads
@@ -125,6 +125,33 @@ def exploration_frames(frames_before: int, frames_after: int, prefill: int) -> i
     return max(frames_after - max(frames_before, prefill), 0)
 
 
+#: the greedy evaluation env's seed offset: levels apart from every training env's
+EVAL_SEED = 2_000_000
+
+
+class Evaluation:
+    """DTQN's evaluation (kevslinger/DTQN@9f8d72b ``run.py``, ``evaluate``): ``dtqn_eval_episodes``
+    greedy episodes (``get_action(epsilon=0.0)``) on an env of their own, called every
+    ``dtqn_eval_every`` frames by the loop. Its env is seeded ``EVAL_SEED + seed`` and built
+    again on resume, so a resumed run's later evaluations play other levels than an
+    uninterrupted run's would.
+
+    Args:
+        cfg: the run's config.
+        policy: the acting policy (greedy under ``ExplorationType.DETERMINISTIC``).
+        device: the policy's device (the env stays on the CPU).
+    """
+
+    def __init__(self, cfg: dict, policy, device: torch.device):
+        self.env = make_agent_env(cfg, 1, EVAL_SEED + int(cfg["seed"]))
+        self.episodes = int(cfg["dtqn_eval_episodes"])
+        self.policy = policy if device.type == "cpu" else (lambda td: policy(td.to(device)).to("cpu"))
+
+    def __call__(self) -> dict[str, torch.Tensor]:
+        """Return, length and success of each greedy episode."""
+        return run_episodes(self.env, self.policy, self.episodes, greedy=True)
+
+
 def train_dtqn(cfg: dict) -> dict:
     """Trains ``cfg["agent"]`` (DTQN) on ``cfg["env"]``; writes the same run files as the PPO agents.
 
@@ -161,12 +188,13 @@ def train_dtqn(cfg: dict) -> dict:
     target_updater = HardUpdate(loss_module, value_network_update_interval=interval)
     params = agent.trainable_parameters()
     optimizer = torch.optim.Adam(params, lr=cfg["dtqn_lr"])
-    episodes = EpisodeLog()
+    episodes, evaluations = EpisodeLog(), EpisodeLog()
     if state is not None:
         agent.load_state_dict(state)
         optimizer.load_state_dict(state["optimizer"])
         episodes.load_state_dict(state["episodes"])
-        agent.exploration.step(exploration_frames(0, frames_done, cfg["dtqn_prefill"]))
+        if "evaluations" in state:
+            evaluations.load_state_dict(state["evaluations"])
         set_rng_states(state["rng"])
     buffer = make_slice_buffer(cfg["dtqn_buffer"], cfg["dtqn_context"], cfg["dtqn_batch"])
     traj_offset = 0  # added to the collector's trajectory ids, which restart at 0 on resume
@@ -176,6 +204,7 @@ def train_dtqn(cfg: dict) -> dict:
         else:
             logger.warning("this checkpoint predates the kept replay buffer: the run resumes with an empty one")
 
+    agent.set_exploration(exploration_frames(0, frames_done, cfg["dtqn_prefill"]))
     frames_per_batch = cfg["num_envs"] * cfg["rollout_len"]
     remaining = max(cfg["total_frames"] - frames_done, 0)
     prefill = max(cfg["dtqn_prefill"] - frames_done, 0)
@@ -189,11 +218,14 @@ def train_dtqn(cfg: dict) -> dict:
     iteration = start_iteration
     updates_done = 0 if state is None else state.get("updates", 0)
 
+    eval_every = int(cfg.get("dtqn_eval_every") or 0)
+    evaluate = Evaluation(cfg, agent.policy, device) if eval_every else None
+
     def checkpoint():
         run.save_checkpoint({
             **agent.state_dict(), "optimizer": optimizer.state_dict(), "config": cfg,
             "frames": frames_done, "iteration": iteration, "episodes": episodes.state_dict(), "updates": updates_done,
-            "replay": replay_state(buffer),
+            "replay": replay_state(buffer), "evaluations": evaluations.state_dict(),
         })
 
     try:
@@ -207,7 +239,8 @@ def train_dtqn(cfg: dict) -> dict:
             flat.set("episode_step", flat.get("episode_length").reshape(-1))  # the slice sampler's step key
             flat.set(("collector", "traj_ids"), flat.get(("collector", "traj_ids")) + traj_offset)
             buffer.extend(flat.select(*_STORED))
-            agent.exploration.step(exploration_frames(frames_done - data.numel(), frames_done, cfg["dtqn_prefill"]))
+            # the frames of this batch acted at the epsilon set before it; the next batch acts at this one
+            agent.set_exploration(exploration_frames(0, frames_done, cfg["dtqn_prefill"]))
             losses, q_means = [], []
             if frames_done >= cfg["dtqn_prefill"]:
                 for _ in range(int(data.numel() * cfg["dtqn_updates_per_step"])):
@@ -224,6 +257,13 @@ def train_dtqn(cfg: dict) -> dict:
             update_time = time.perf_counter() - t_update
             done_eps = finished_episodes(data)
             episodes.add(frames_done, done_eps)
+            greedy = {}
+            if evaluate is not None and frames_done // eval_every > (frames_done - data.numel()) // eval_every:
+                played = evaluate()
+                evaluations.add(frames_done, played)
+                greedy = {"eval_return": mean_or_nan(played["episode_return"]),
+                          "eval_episode_length": mean_or_nan(played["episode_length"]),
+                          "eval_success_rate": mean_or_nan(played["episode_success"])}
             row = {
                 "iteration": iteration,
                 "frames": frames_done,
@@ -238,6 +278,7 @@ def train_dtqn(cfg: dict) -> dict:
                 "epsilon": float(agent.exploration.eps),
                 "time_collect": collect_time,
                 "time_update": update_time,
+                **greedy,
             }
             recorder.write(row, data.numel())
             if iteration % cfg["checkpoint_every"] == 0:
@@ -247,4 +288,7 @@ def train_dtqn(cfg: dict) -> dict:
     finally:
         recorder.close()
         collector.shutdown()
-    return run.finish(cfg, frames_done, episodes)
+    # the greedy evaluations of the last final_window frames (final_eval_return: what Table 1 reads)
+    final = evaluations.final(frames_done, cfg["final_window"]) if eval_every else {}
+    extra = {f"final_eval_{k.removeprefix('final_')}": v for k, v in final.items()}
+    return run.finish(cfg, frames_done, episodes, extra)

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import pathlib
 from types import SimpleNamespace
 
 import torch
@@ -47,23 +48,25 @@ def test_acting_context_is_the_episode_so_far():
                     start = t + 1
 
 
-def test_epsilon_schedule():
+def test_epsilon_schedule_is_the_reference_codes_by_default_and_linear_on_request():
     _, agent, _ = _env_and_agent()
-    eps = agent.exploration
-    assert float(eps.eps) == 1.0
-    eps.step(50)  # half of the 10% of 1000 frames
-    torch.testing.assert_close(float(eps.eps), 0.55, atol=1e-6, rtol=0)
-    eps.step(500)
-    assert abs(float(eps.eps) - 0.1) < 1e-6
+    assert agent.eps_schedule == "geometric" and agent.eps_duration == 100  # 10% of 1000 frames
+    assert agent.set_exploration(0) == 1.0 and float(agent.exploration.eps) == 1.0
+    # the reference's LinearAnneal, stepped as its run.py steps it (tests/fixtures/dtqn records it)
+    val = 1.0
+    for _ in range(250):
+        val = max(0.1, val - (val - 0.1) / 100)
+    torch.testing.assert_close(agent.set_exploration(250), val, atol=1e-9, rtol=0)
+    _, linear, _ = _env_and_agent(dtqn_eps_schedule="linear")
+    torch.testing.assert_close(linear.set_exploration(50), 0.55, atol=1e-6, rtol=0)
+    assert abs(linear.set_exploration(550) - 0.1) < 1e-9
 
 
 def test_epsilon_anneals_over_the_frames_after_the_prefill():
-    _, agent, _ = _env_and_agent(total_frames=1200, dtqn_prefill=200)
-    eps = agent.exploration
-    eps.step(exploration_frames(0, 200, 200))  # the prefill leaves epsilon at its start
-    assert float(eps.eps) == 1.0
-    eps.step(exploration_frames(200, 250, 200))  # half of the 10% of the 1000 learning frames
-    torch.testing.assert_close(float(eps.eps), 0.55, atol=1e-6, rtol=0)
+    _, agent, _ = _env_and_agent(total_frames=1200, dtqn_prefill=200, dtqn_eps_schedule="linear")
+    assert agent.set_exploration(exploration_frames(0, 200, 200)) == 1.0  # the prefill leaves epsilon at its start
+    # half of the 10% of the 1000 learning frames
+    torch.testing.assert_close(agent.set_exploration(exploration_frames(0, 250, 200)), 0.55, atol=1e-6, rtol=0)
 
 
 def test_target_network_is_copied_every_interval():
@@ -280,3 +283,49 @@ def test_the_checkpoint_bench_runs_small_and_writes_nothing():
     )
     assert res.returncode == 0, res.stderr[-2000:]
     assert "| 500 | 0 |" in res.stdout
+
+
+def test_greedy_evaluations_at_their_cadence_are_logged_and_summarised(tmp_path):
+    cfg = load_config(
+        [
+            # episodes of 20 steps at most, so that the untrained greedy policy's time-outs are short
+            "agent=dtqn", "env=DoorKey-5x5", "env_options={obs_mode: symbolic, max_steps: 20}", "num_envs=2",
+            "rollout_len=8", "total_frames=64", "dtqn_prefill=16", "dtqn_context=4", "dtqn_dim=16", "dtqn_heads=2",
+            "dtqn_batch=2", "dtqn_target_update_frames=40", "dtqn_eval_every=32", "dtqn_eval_episodes=2",
+            "final_window=20", "dtqn_buffer=512",
+            f"run_dir={tmp_path / 'run'}", "progress=false",
+        ]
+    )
+    summary = train(cfg)
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    table = [dict(zip(header, row.split(","))) for row in rows[1:]]
+    evaluated = [int(r["frames"]) for r in table if r["eval_return"] != ""]
+    assert evaluated == [32, 64]  # every 32 frames, whatever the batch (16 frames)
+    # the evaluation at 32 frames is outside the final 20 frames' window; the one at 64 is in it
+    assert summary["final_eval_episodes"] == 2 and 0.0 <= summary["final_eval_success_rate"] <= 1.0
+    assert "final_return" in summary  # the training episodes' figure stays beside it
+
+
+def test_the_default_protocol_is_the_reference_codes():
+    # kevslinger/DTQN@9f8d72b run.py: --num-steps' anneal LinearAnneal(1.0, 0.1, num_steps // 10),
+    # prepopulate(agent, 50_000, ...), --tuf 10_000, --buf-size 500_000, --context 50, --lr 3e-4,
+    # --batch 32, --eval-frequency 5_000, --eval-episodes 10, one agent.train() per env step
+    cfg = load_config(["agent=dtqn"])
+    assert (cfg["dtqn_eps_start"], cfg["dtqn_eps_end"], cfg["dtqn_eps_fraction"], cfg["dtqn_eps_schedule"]) == (
+        1.0, 0.1, 0.1, "geometric")
+    assert (cfg["dtqn_prefill"], cfg["dtqn_target_update_frames"], cfg["dtqn_buffer"], cfg["dtqn_context"]) == (
+        50_000, 10_000, 500_000, 50)
+    assert (cfg["dtqn_lr"], cfg["dtqn_batch"], cfg["dtqn_updates_per_step"]) == (3e-4, 32, 1.0)
+    assert (cfg["dtqn_eval_every"], cfg["dtqn_eval_episodes"]) == (5000, 10)
+    # the sweep's choice (what Figure 6's committed runs used) keeps its linear schedule by name
+    assert load_config(["agent=dtqn", "settings=tuned"])["dtqn_eps_schedule"] == "linear"
+
+
+def test_epsilon_equals_the_reference_codes_values_over_its_steps():
+    fixture = json.loads((pathlib.Path(__file__).parents[1] / "fixtures" / "dtqn" / "epsilon.json").read_text())
+    # run.py: LinearAnneal(1.0, 0.1, num_steps // 10) over the num_steps after the prefill
+    _, agent, _ = _env_and_agent(total_frames=fixture["num_steps"], dtqn_eps_schedule="geometric")
+    assert agent.eps_duration == fixture["duration"]
+    for step, value in fixture["epsilon"].items():
+        assert abs(agent.set_exploration(int(step)) - value) < 1e-9, step

@@ -406,3 +406,12 @@ def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_c
     assert ppo["mse"] == pytest.approx(0.02) and ppo["states"] == 40
     text = report.write_report("cpu", out, ["table2"]).read_text()
     assert "| ppo | 0.0200 [" in text and "s0 0.0100, s1 0.0300" in text
+
+
+def test_table1_reads_dtqns_greedy_evaluations_where_a_run_has_them(tmp_path):
+    for seed, extra in ((0, {"final_eval_return": 0.9, "final_eval_episodes": 40}), (1, {})):
+        run = tmp_path / f"dtqn_Unlock_s{seed}"
+        run.mkdir()
+        (run / "summary.json").write_text(json.dumps({"env": "Unlock", "agent": "dtqn", "final_return": 0.5, **extra}))
+    assert report.read_finals(tmp_path, greedy=True)[("Unlock", "dtqn")] == [0.9, 0.5]
+    assert report.read_finals(tmp_path)[("Unlock", "dtqn")] == [0.5, 0.5]

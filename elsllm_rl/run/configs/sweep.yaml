@@ -44,12 +44,14 @@ grids:
     common_32envs: {<<: *common, num_envs: 32, rollout_len: 64}
     common_lr1e-3: {<<: *common, lr: 1.0e-3}
     common_lr2e-3: {<<: *common, lr: 2.0e-3}
-  # DTQN: its paper's settings and four variations of the learning rate, the update ratio
-  # and the exploration schedule; the target network is copied every 10k env frames in all.
+  # DTQN: one update per 16 frames (named paper_ratio1_16 when it was thought the paper's; the
+  # reference code makes one a step, which the sweep never tried: an update costs ~0.2 s here)
+  # and four variations of the learning rate, the update ratio and the exploration schedule,
+  # epsilon linear; the target network is copied every 10k env frames in all.
   dtqn:
-    paper_ratio1_16: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000}
-    lr1e-4: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_lr: 1.0e-4}
-    ratio1_8: {dtqn_updates_per_step: 0.125, dtqn_prefill: 5000}
-    eps_fraction0.3: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_fraction: 0.3}
-    eps_end0.05: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_end: 0.05}
+    paper_ratio1_16: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_schedule: linear}
+    lr1e-4: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_lr: 1.0e-4, dtqn_eps_schedule: linear}
+    ratio1_8: {dtqn_updates_per_step: 0.125, dtqn_prefill: 5000, dtqn_eps_schedule: linear}
+    eps_fraction0.3: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_fraction: 0.3, dtqn_eps_schedule: linear}
+    eps_end0.05: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_end: 0.05, dtqn_eps_schedule: linear}
 frames_scale: {dtqn: 0.5}   # DTQN's updates cost ~0.4 s each on 2 cores: half the frames, stated in the table

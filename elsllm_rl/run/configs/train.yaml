@@ -71,7 +71,10 @@ dtqn_buffer: 500000      # replay capacity in steps
 dtqn_target_update_frames: 10000  # env frames between hard target-network copies (DTQN's paper: every 10k env steps, whatever dtqn_updates_per_step)
 dtqn_eps_start: 1.0
 dtqn_eps_end: 0.1
-dtqn_eps_fraction: 0.1   # epsilon decays over this fraction of the frames after dtqn_prefill
+dtqn_eps_fraction: 0.1   # epsilon's schedule lasts this fraction of the frames after dtqn_prefill (run.py: num_steps // 10)
+dtqn_eps_schedule: geometric  # geometric: DTQN's code (utils/epsilon_anneal.py: eps -= (eps - end) / duration a step; 0.43 after its duration) | linear
+dtqn_eval_every: 5000    # env frames between greedy evaluations (run.py --eval-frequency 5000); 0: none
+dtqn_eval_episodes: 10   # greedy (epsilon 0) episodes per evaluation (run.py --eval-episodes 10)
 dtqn_prefill: 50000      # random steps before learning starts
 dtqn_updates_per_step: 1.0  # gradient updates per environment step
 dtqn_grad_clip: 1.0
