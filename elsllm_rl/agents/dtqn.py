@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch import nn
 from torchrl.data import Categorical
 from torchrl.envs import CatFrames, EnvBase, Transform
 from torchrl.modules import EGreedyModule, QValueModule
@@ -13,7 +14,7 @@ from elsllm_rl.agents.actor_critic import observation_bounds
 from elsllm_rl.agents.base import one_process_only
 from elsllm_rl.agents.dtqn_loss import DTQNLoss
 from elsllm_rl.device import resolve_device
-from elsllm_rl.modules.dtqn import DTQNContextActor, DTQNetwork, DTQNSequenceQ
+from elsllm_rl.modules.dtqn import DTQNContextActor, DTQNetwork, DTQNSequenceQ, make_dtqn_network
 
 __all__ = ["EPS_SCHEDULES", "DTQNAgent", "build", "env_transforms", "epsilon_at", "validate"]
 
@@ -45,7 +46,7 @@ class DTQNAgent:
         eps_schedule: one of :data:`EPS_SCHEDULES`.
     """
 
-    net: DTQNetwork
+    net: DTQNetwork | nn.Module
     sequence_q: DTQNSequenceQ
     policy: TensorDictSequential
     exploration: EGreedyModule
@@ -115,9 +116,10 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
     n_actions = int(env.full_action_spec[env.action_key].space.n)
     device = resolve_device(getattr(cfg, "device", None))
     action_spec = Categorical(n_actions, dtype=torch.int64, device=device)
-    net = DTQNetwork(
-        shape, low, high, n_actions, context=cfg.dtqn_context, dim=cfg.dtqn_dim,
-        layers=cfg.dtqn_layers, heads=cfg.dtqn_heads, obs_embed=cfg.dtqn_obs_embed, gating=cfg.dtqn_gating,
+    net = make_dtqn_network(
+        getattr(cfg, "dtqn_network", "reference"), shape, low, high, n_actions, context=cfg.dtqn_context,
+        dim=cfg.dtqn_dim, layers=cfg.dtqn_layers, heads=cfg.dtqn_heads, obs_embed=cfg.dtqn_obs_embed,
+        gating=cfg.dtqn_gating,
     ).to(device)
     # epsilon anneals over the learning frames (after the random prefill), as the reference
     # anneals over its num_steps, which follow its 50k prefill steps; the training loop sets

@@ -10,7 +10,11 @@ from torch import nn
 
 from elsllm_rl.modules.encoders import ObservationEncoder
 
-__all__ = ["DTQNContextActor", "DTQNSequenceQ", "DTQNetwork"]
+__all__ = ["NETWORKS", "DTQNContextActor", "DTQNSequenceQ", "DTQNetwork", "ReferenceDTQNetwork", "make_dtqn_network"]
+
+#: ``reference``: the reference code's network (:class:`ReferenceDTQNetwork`); ``prenorm``:
+#: this project's earlier one (:class:`DTQNetwork`), which Figure 6's committed DTQN runs used
+NETWORKS = ("reference", "prenorm")
 
 
 class _GRUGate(nn.Module):
@@ -169,3 +173,143 @@ class DTQNContextActor(TensorDictModuleBase):
         current = q[torch.arange(n, device=q.device), real - 1]
         tensordict.set(self.out_keys[0], current.reshape(*tensordict.batch_size, -1))
         return tensordict
+
+
+class _ReferenceGRUGate(nn.Module):
+    """``dtqn/networks/gates.py`` ``GRUGate`` (its parameter names). Its ``init_bias`` sets
+    ``w_z``'s bias to -2, but ``DTQN.__init__`` then applies ``init_weights``, which zeroes
+    every bias: the reference starts it at 0, and so does this port."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.w_r, self.u_r = nn.Linear(dim, dim, bias=False), nn.Linear(dim, dim, bias=False)
+        self.w_z, self.u_z = nn.Linear(dim, dim), nn.Linear(dim, dim, bias=False)
+        self.w_g, self.u_g = nn.Linear(dim, dim, bias=False), nn.Linear(dim, dim, bias=False)
+
+    def forward(self, x, y):
+        z = torch.sigmoid(self.w_z(y) + self.u_z(x))
+        r = torch.sigmoid(self.w_r(y) + self.u_r(x))
+        h = torch.tanh(self.w_g(y) + self.u_g(r * x))
+        return (1.0 - z) * x + z * h
+
+
+class _ReferenceLayer(nn.Module):
+    """``dtqn/networks/transformer.py`` ``TransformerLayer``: post-norm, ReLU on the
+    attention's and the feed-forward's outputs before each gate."""
+
+    def __init__(self, dim: int, heads: int, attn_gate: nn.Module, mlp_gate: nn.Module):
+        super().__init__()
+        self.layernorm1, self.layernorm2 = nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.attention = nn.MultiheadAttention(dim, heads, batch_first=True)
+        self.ffn = nn.Sequential(nn.Linear(dim, 4 * dim), nn.ReLU(), nn.Linear(4 * dim, dim))
+        self.attn_gate, self.mlp_gate = attn_gate, mlp_gate
+
+    def forward(self, x, causal, padding):
+        y, _ = self.attention(x, x, x, attn_mask=causal, key_padding_mask=padding, need_weights=False)
+        x = self.layernorm1(self.attn_gate(x, torch.relu(y)))
+        return self.layernorm2(self.mlp_gate(x, torch.relu(self.ffn(x))))
+
+
+class ReferenceDTQNetwork(nn.Module):
+    """The reference code's DTQN (kevslinger/DTQN@9f8d72b ``dtqn/networks/dtqn.py``, ``DTQN``
+    with ``action_dim=0``, ``pos="learned"``, ``identity=False``, no bag), its parameters
+    under its names, so that its ``state_dict`` loads here (``tests/fixtures/dtqn``).
+
+    An integer grid (MiniGrid's symbolic view) is embedded as the reference embeds a
+    discrete observation: one ``nn.Embedding`` of ``max(obs_high) + 1`` values shared by
+    every feature, flattened and projected to ``dim``; images go through the PPO agents' CNN
+    (the reference's image representation is not ported). Weights start as its
+    ``torch_utils.init_weights`` sets them (normal 0.02, zero biases, positions zero).
+    Padded positions (after the real steps) only follow real ones under the causal mask,
+    so they change no real position's Q-values.
+
+    Args:
+        obs_shape, obs_low, obs_high, num_actions, context, dim, layers, heads, obs_embed,
+            gating: as :class:`DTQNetwork`'s.
+
+    Examples:
+        >>> import torch
+        >>> net = ReferenceDTQNetwork((7, 7, 3), 0, torch.tensor([10, 5, 2]), num_actions=7, context=5, dim=16, heads=2)
+        >>> obs = torch.randint(0, 3, (2, 5, 7, 7, 3), dtype=torch.uint8)
+        >>> net(obs, torch.ones(2, 5, dtype=torch.bool)).shape
+        torch.Size([2, 5, 7])
+    """
+
+    def __init__(
+        self, obs_shape, obs_low, obs_high, num_actions: int, context: int = 50, dim: int = 128,
+        layers: int = 2, heads: int = 8, obs_embed: int = 8, gating: str = "residual",
+    ):
+        super().__init__()
+        if gating not in ("residual", "gru"):
+            raise ValueError(f"DTQN gating must be 'residual' or 'gru', got {gating!r}")
+        obs_shape = tuple(int(s) for s in obs_shape)
+        low = torch.as_tensor(obs_low).expand(obs_shape)
+        high = torch.as_tensor(obs_high).expand(obs_shape)
+        self.obs_shape, self.context = obs_shape, context
+        self.integer_grid = bool((high - low).max() <= 16 and not high.dtype.is_floating_point and low.min() >= 0)
+        if self.integer_grid:
+            features = int(torch.tensor(obs_shape).prod())
+            self.obs_embedding = nn.Sequential(nn.Embedding(int(high.max()) + 1, obs_embed), nn.Flatten(start_dim=-2),
+                                               nn.Linear(obs_embed * features, dim))
+        else:
+            self.encoder = ObservationEncoder(obs_shape, low, high, features=dim)
+        self.position_embedding = nn.Parameter(torch.zeros(1, context, dim))
+        # the reference builds the two gates once and hands the same pair to every layer
+        # (``DTQN.__init__``): with GRU gating the layers share their gates' weights
+        attn_gate = _ReferenceGRUGate(dim) if gating == "gru" else _Residual()
+        mlp_gate = _ReferenceGRUGate(dim) if gating == "gru" else _Residual()
+        self.transformer_layers = nn.ModuleList(_ReferenceLayer(dim, heads, attn_gate, mlp_gate)
+                                                for _ in range(layers))
+        self.ffn = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(), nn.Linear(dim, num_actions))
+        self.apply(_reference_init)
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        b, t = obs.shape[:2]
+        if self.integer_grid:
+            return self.obs_embedding(obs.reshape(b, t, -1).to(torch.long))
+        return self.encoder(obs)
+
+    def forward(self, obs: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """As :meth:`DTQNetwork.forward`."""
+        t = obs.shape[1]
+        if t > self.context:
+            raise ValueError(f"DTQN context is {self.context} positions, got sequences of {t}")
+        x = self.embed(obs) + self.position_embedding[:, :t]
+        causal = torch.ones(t, t, dtype=torch.bool, device=x.device).triu(1)
+        for layer in self.transformer_layers:
+            x = layer(x, causal, ~mask)
+        return self.ffn(x)
+
+    def load_reference_state_dict(self, state: dict) -> None:
+        """Loads a reference ``DTQN``'s ``state_dict`` (its causal masks, kept there as
+        parameters, are left out; its position table is ``position_embedding.position_encoding``)."""
+        renamed = {}
+        for key, value in state.items():
+            if key.endswith("attn_mask"):
+                continue
+            key = key.replace("obs_embedding.observation_embedding.", "obs_embedding.")
+            key = key.replace("position_embedding.position_encoding", "position_embedding")
+            renamed[key] = value
+        self.load_state_dict(renamed)
+
+
+def _reference_init(module: nn.Module) -> None:
+    """``utils/torch_utils.py`` ``init_weights``."""
+    if isinstance(module, (nn.Linear, nn.Embedding)):
+        module.weight.data.normal_(mean=0.0, std=0.02)
+        if isinstance(module, nn.Linear) and module.bias is not None:
+            module.bias.data.zero_()
+    elif isinstance(module, nn.MultiheadAttention):
+        module.in_proj_weight.data.normal_(mean=0.0, std=0.02)
+        module.out_proj.weight.data.normal_(mean=0.0, std=0.02)
+        module.in_proj_bias.data.zero_()
+    elif isinstance(module, nn.LayerNorm):
+        module.bias.data.zero_()
+        module.weight.data.fill_(1.0)
+
+
+def make_dtqn_network(network: str, *args, **kwargs) -> nn.Module:
+    """The DTQN network named ``network`` (:data:`NETWORKS`)."""
+    if network not in NETWORKS:
+        raise ValueError(f"dtqn_network must be one of {', '.join(NETWORKS)}, got {network!r}")
+    return (ReferenceDTQNetwork if network == "reference" else DTQNetwork)(*args, **kwargs)

@@ -52,8 +52,9 @@ RUN_ONLY_KEYS = frozenset(
 SETTINGS = ("per_task", "tuned")
 
 #: the value a run whose config predates a key ran with, where today's default differs:
-#: DTQN's epsilon fell linearly before the reference's schedule became the default (issue 45)
-PREDATED = {"dtqn_eps_schedule": "linear"}
+#: DTQN's epsilon fell linearly, and its network was this project's pre-norm one, before the
+#: reference code's became the defaults (issue 45)
+PREDATED = {"dtqn_eps_schedule": "linear", "dtqn_network": "prenorm"}
 
 #: values older runs wrote under names since changed: ``(key, old) -> new``
 LEGACY_VALUES = {("settings", "helm"): "per_task", ("jlp_scale", "seed"): "paper"}
@@ -65,6 +66,7 @@ _CHOICES = {
     "similarity": ("dot", "cosine"),
     "dtqn_gating": ("residual", "gru"),
     "dtqn_eps_schedule": ("geometric", "linear"),
+    "dtqn_network": ("reference", "prenorm"),
     "lm_dtype": ("float32", "bfloat16", "int8"),
     "settings": SETTINGS,
     "collector": ("local", "ray"),

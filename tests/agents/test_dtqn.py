@@ -4,6 +4,7 @@ import json
 import pathlib
 from types import SimpleNamespace
 
+import pytest
 import torch
 from torchrl.objectives import HardUpdate
 
@@ -329,3 +330,22 @@ def test_epsilon_equals_the_reference_codes_values_over_its_steps():
     assert agent.eps_duration == fixture["duration"]
     for step, value in fixture["epsilon"].items():
         assert abs(agent.set_exploration(int(step)) - value) < 1e-9, step
+
+
+@pytest.mark.parametrize("gate", ["res", "gru"])
+def test_the_reference_network_gives_the_reference_codes_q_values_on_its_weights(gate):
+    from elsllm_rl.modules.dtqn import ReferenceDTQNetwork
+
+    fixture = torch.load(pathlib.Path(__file__).parents[1] / "fixtures" / "dtqn" / f"network_{gate}.pt")
+    net = ReferenceDTQNetwork((7, 7, 3), 0, torch.tensor([10, 5, 2]), num_actions=7, context=6, dim=16, layers=2,
+                              heads=2, obs_embed=4, gating={"res": "residual", "gru": "gru"}[gate]).eval()
+    net.load_reference_state_dict(fixture["state_dict"])
+    obs = fixture["obs"].reshape(3, 6, 7, 7, 3)
+    with torch.no_grad():
+        q = net(obs, torch.ones(3, 6, dtype=torch.bool))
+        # a 4-step episode padded after its real steps, as a replayed slice is: its real positions
+        # equal the reference's on the 4 steps alone
+        mask = torch.tensor([[True] * 4 + [False] * 2])
+        q_short = net(fixture["short"].reshape(1, 6, 7, 7, 3), mask)[:, :4]
+    torch.testing.assert_close(q, fixture["q_full"], atol=1e-5, rtol=0)
+    torch.testing.assert_close(q_short, fixture["q_short"], atol=1e-5, rtol=0)

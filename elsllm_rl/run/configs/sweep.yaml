@@ -49,9 +49,14 @@ grids:
   # and four variations of the learning rate, the update ratio and the exploration schedule,
   # epsilon linear; the target network is copied every 10k env frames in all.
   dtqn:
-    paper_ratio1_16: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_schedule: linear}
-    lr1e-4: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_lr: 1.0e-4, dtqn_eps_schedule: linear}
-    ratio1_8: {dtqn_updates_per_step: 0.125, dtqn_prefill: 5000, dtqn_eps_schedule: linear}
-    eps_fraction0.3: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_fraction: 0.3, dtqn_eps_schedule: linear}
-    eps_end0.05: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_end: 0.05, dtqn_eps_schedule: linear}
+    paper_ratio1_16: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_schedule: linear,
+                      dtqn_network: prenorm}
+    lr1e-4: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_lr: 1.0e-4, dtqn_eps_schedule: linear,
+                      dtqn_network: prenorm}
+    ratio1_8: {dtqn_updates_per_step: 0.125, dtqn_prefill: 5000, dtqn_eps_schedule: linear,
+                      dtqn_network: prenorm}
+    eps_fraction0.3: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_fraction: 0.3,
+                      dtqn_eps_schedule: linear, dtqn_network: prenorm}
+    eps_end0.05: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_end: 0.05,
+                  dtqn_eps_schedule: linear, dtqn_network: prenorm}
 frames_scale: {dtqn: 0.5}   # DTQN's updates cost ~0.4 s each on 2 cores: half the frames, stated in the table

@@ -59,6 +59,7 @@ lm_dtype: float32        # float32 | bfloat16 | int8: the frozen LM's step linea
 
 # --- DTQN (agent=dtqn; defaults from its paper and code; num_envs and rollout_len set
 #     the frames collected between update rounds, gamma is shared)
+dtqn_network: reference  # reference: the reference code's DTQN (post-norm, ReLU before each gate, MLP head; modules/dtqn.py) | prenorm: this project's earlier network
 dtqn_context: 50         # K, observations in the transformer's context
 dtqn_layers: 2
 dtqn_heads: 8

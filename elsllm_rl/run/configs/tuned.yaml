@@ -61,6 +61,7 @@ dtqn:
       dtqn_prefill: 5000
       dtqn_eps_fraction: 0.3
       dtqn_eps_schedule: linear  # what the sweep ran (before the reference's schedule was the default)
+      dtqn_network: prenorm      # and its network
   random_maze: {same_as: minigrid}
   procgen: {same_as: minigrid}
 # Not swept: ELSLLM's two ablations (Figure 8) take ELSLLM's choice, so that they differ from
