@@ -349,3 +349,31 @@ def test_the_reference_network_gives_the_reference_codes_q_values_on_its_weights
         q_short = net(fixture["short"].reshape(1, 6, 7, 7, 3), mask)[:, :4]
     torch.testing.assert_close(q, fixture["q_full"], atol=1e-5, rtol=0)
     torch.testing.assert_close(q_short, fixture["q_short"], atol=1e-5, rtol=0)
+
+
+def test_the_loss_equals_the_reference_agents_on_a_fixed_batch():
+    from tensordict import TensorDict
+
+    from elsllm_rl.modules.dtqn import DTQNSequenceQ, ReferenceDTQNetwork
+
+    fixture = torch.load(pathlib.Path(__file__).parents[1] / "fixtures" / "dtqn" / "loss.pt")
+
+    def net(state):
+        n = ReferenceDTQNetwork((7, 7, 3), 0, torch.tensor([10, 5, 2]), num_actions=7, context=6, dim=16, layers=2,
+                                heads=2, obs_embed=4)
+        n.load_reference_state_dict(state)
+        return DTQNSequenceQ(n)
+
+    loss = DTQNLoss(net(fixture["policy"]), gamma=fixture["gamma"], double=True)
+    loss.target_value_network_params.data.update_(TensorDict.from_module(net(fixture["target"])).data)
+    b, t = fixture["actions"].shape
+    batch = TensorDict({
+        "observation": fixture["obss"].reshape(b, t, 7, 7, 3),
+        "action": fixture["actions"],
+        ("collector", "mask"): torch.ones(b, t, dtype=torch.bool),
+        ("next", "observation"): fixture["next_obss"].reshape(b, t, 7, 7, 3),
+        ("next", "reward"): fixture["rewards"][..., None],
+        ("next", "terminated"): fixture["dones"].bool()[..., None],
+    }, batch_size=[b, t])
+    # the reference's mean squared TD error over every position (Double-Q targets), on full slices
+    assert abs(float(loss(batch)["loss"]) - fixture["loss"]) < 1e-6
