@@ -41,9 +41,9 @@ SMOKE = ["lm=tiny", "window=16", "num_envs=2", "rollout_len=16", "minibatches=2"
          "dtqn_updates_per_step=0.0625"]
 
 #: the tasks where seeds split between solving and failing at the cpu budget, and the agents
-#: whose cells there take 10 seeds (issue 46)
+#: whose cells there take 10 seeds (issue 46; the pre-training controls take ELSLLM's, issue 47)
 SPLIT_TASKS = frozenset({"DoorKey-6x6", "KeyCorridorS3R1", "RedBlueDoors-6x6", "FourRooms"})
-SPLIT_AGENTS = frozenset({"ppo", "lstm_ppo", "helm", "elsllm"})
+SPLIT_AGENTS = frozenset({"ppo", "lstm_ppo", "helm", "elsllm", "elsllm_random_lm", "elsllm_zero_belief"})
 SPLIT_SEEDS = 10
 
 #: frames per run: one number for every task, or a number per task
@@ -145,7 +145,9 @@ EXPERIMENTS = {
         {"smoke": 640, "cpu": by_task(MINIGRID, 600_000, 300_000),
          "paper": by_task(MINIGRID, 2000 * EPOCH, 1000 * EPOCH)},
         ["env_options={obs_mode: symbolic}"],
-        seeds={"smoke": 1, "cpu": 6, "paper": 6}, family=14,  # 7 tasks x 2 controls
+        # the seeds of ELSLLM's Figure 6 cells, which they are set against (7 tasks x 2 controls:
+        # 14 comparisons, within what 7 seeds can call)
+        seeds={"smoke": 1, "cpu": 7, "paper": 7}, family=14, split=SPLIT_TASKS,
     ),
     "pretrainingrgb": Experiment(
         "pretrainingrgb", "What pre-training buys on the RGB partial view (three tasks)",

@@ -25,5 +25,12 @@ def test_figure6s_split_tasks_take_ten_seeds_for_the_four_compared_agents_only()
         assert len(seeds_for("cpu", "fig6", env, "dtqn")) == 7
     assert len(seeds_for("cpu", "fig6", "Unlock", "elsllm")) == 7
     assert len(seeds_for("cpu", "fig6rgb", "RedBlueDoors-6x6", "elsllm")) == 5  # only Figure 6 splits
-    assert {"ppo", "lstm_ppo", "helm", "elsllm"} == SPLIT_AGENTS
+    assert {"ppo", "lstm_ppo", "helm", "elsllm", "elsllm_random_lm", "elsllm_zero_belief"} == SPLIT_AGENTS
+    # the pre-training controls have the seeds of the ELSLLM cells they are set against
+    for env in EXPERIMENTS["pretraining"].envs["cpu"]:
+        for control in EXPERIMENTS["pretraining"].agents:
+            assert seeds_for("cpu", "pretraining", env, control) == seeds_for("cpu", "fig6", env, "elsllm")
+    for env in EXPERIMENTS["pretrainingrgb"].envs["cpu"]:
+        rgb = seeds_for("cpu", "fig6rgb", env, "elsllm")
+        assert seeds_for("cpu", "pretrainingrgb", env, "elsllm_zero_belief") == rgb
     assert seeds_for("smoke", "fig6", "FourRooms", "elsllm") == [0]
