@@ -106,6 +106,12 @@ class Experiment:
 
 
 _RGB_TASKS = ["DoorKey-5x5", "Unlock", "RedBlueDoors-6x6"]
+#: tasks whose every curve still rose at the end of its cpu-budget runs (issue 46: no agent
+#: above 40% success on FourRooms at 600k frames): their cpu budget is extended toward the
+#: paper's (4.1M) until they plateau, half of it first
+EXTENDED = {"FourRooms": 1000 * EPOCH}
+#: Figure 6's frames at the cpu budget (and those of the experiments set against its cells)
+CPU_FRAMES = {**by_task(MINIGRID, 600_000, 300_000), **EXTENDED}
 EXPERIMENTS = {
     "fig5": Experiment(
         "fig5", "Figure 5: RandomMaze", {"smoke": ["RandomMaze"], "cpu": ["RandomMaze"], "paper": ["RandomMaze"]},
@@ -115,7 +121,7 @@ EXPERIMENTS = {
         "fig6", "Figure 6 and Table 1: seven MiniGrid tasks, symbolic view",
         {"smoke": ["Unlock"], "cpu": MINIGRID, "paper": MINIGRID},
         ["ppo", "lstm_ppo", "dtqn", "helm", "elsllm"],
-        {"smoke": 640, "cpu": by_task(MINIGRID, 600_000, 300_000),
+        {"smoke": 640, "cpu": CPU_FRAMES,
          "paper": by_task(MINIGRID, 2000 * EPOCH, 1000 * EPOCH)},
         ["env_options={obs_mode: symbolic}"],
         # (smoke: 640 frames, so that an Unlock episode (288 steps at most) ends in each of the 2 envs)
@@ -142,7 +148,7 @@ EXPERIMENTS = {
         "pretraining", "What pre-training buys: ELSLLM against a random-weight LM and a zero belief",
         {"smoke": ["Unlock"], "cpu": MINIGRID, "paper": MINIGRID},
         ["elsllm_random_lm", "elsllm_zero_belief"],
-        {"smoke": 640, "cpu": by_task(MINIGRID, 600_000, 300_000),
+        {"smoke": 640, "cpu": CPU_FRAMES,
          "paper": by_task(MINIGRID, 2000 * EPOCH, 1000 * EPOCH)},
         ["env_options={obs_mode: symbolic}"],
         # the seeds of ELSLLM's Figure 6 cells, which they are set against (7 tasks x 2 controls:
