@@ -17,6 +17,14 @@ __all__ = ["NETWORKS", "DTQNContextActor", "DTQNSequenceQ", "DTQNetwork", "Refer
 NETWORKS = ("reference", "prenorm")
 
 
+def _bounds(obs_shape, obs_low, obs_high, gating: str) -> tuple[tuple[int, ...], torch.Tensor, torch.Tensor]:
+    """One observation's shape and its bounds expanded to it; the gating name checked."""
+    if gating not in ("residual", "gru"):
+        raise ValueError(f"DTQN gating must be 'residual' or 'gru', got {gating!r}")
+    obs_shape = tuple(int(s) for s in obs_shape)
+    return obs_shape, torch.as_tensor(obs_low).expand(obs_shape), torch.as_tensor(obs_high).expand(obs_shape)
+
+
 class _GRUGate(nn.Module):
     """GTrXL's gating: ``(1 - z) * x + z * h`` in place of the residual ``x + y``."""
 
@@ -84,11 +92,7 @@ class DTQNetwork(nn.Module):
         layers: int = 2, heads: int = 8, obs_embed: int = 8, gating: str = "residual",
     ):
         super().__init__()
-        if gating not in ("residual", "gru"):
-            raise ValueError(f"DTQN gating must be 'residual' or 'gru', got {gating!r}")
-        obs_shape = tuple(int(s) for s in obs_shape)
-        low = torch.as_tensor(obs_low).expand(obs_shape)
-        high = torch.as_tensor(obs_high).expand(obs_shape)
+        obs_shape, low, high = _bounds(obs_shape, obs_low, obs_high, gating)
         self.obs_shape = obs_shape
         self.context = context
         self.integer_grid = bool((high - low).max() <= 16 and not high.dtype.is_floating_point)
@@ -240,11 +244,7 @@ class ReferenceDTQNetwork(nn.Module):
         layers: int = 2, heads: int = 8, obs_embed: int = 8, gating: str = "residual",
     ):
         super().__init__()
-        if gating not in ("residual", "gru"):
-            raise ValueError(f"DTQN gating must be 'residual' or 'gru', got {gating!r}")
-        obs_shape = tuple(int(s) for s in obs_shape)
-        low = torch.as_tensor(obs_low).expand(obs_shape)
-        high = torch.as_tensor(obs_high).expand(obs_shape)
+        obs_shape, low, high = _bounds(obs_shape, obs_low, obs_high, gating)
         self.obs_shape, self.context = obs_shape, context
         self.integer_grid = bool((high - low).max() <= 16 and not high.dtype.is_floating_point and low.min() >= 0)
         if self.integer_grid:
