@@ -59,4 +59,9 @@ grids:
                       dtqn_eps_schedule: linear, dtqn_network: prenorm}
     eps_end0.05: {dtqn_updates_per_step: 0.0625, dtqn_prefill: 5000, dtqn_eps_end: 0.05,
                   dtqn_eps_schedule: linear, dtqn_network: prenorm}
+    # the reference code's protocol (train.yaml's DTQN defaults: one update a step, its epsilon,
+    # its network, greedy evaluation), its 50k prefill cut to the sweep's 5k, which is all of
+    # DoorKey-5x5's 50k sweep frames otherwise (issue 45); not run yet: DTQN's grid is incomplete
+    # until it is, and keeps its incumbent in tuned.yaml
+    reference_prefill5k: {dtqn_prefill: 5000}
 frames_scale: {dtqn: 0.5}   # DTQN's updates cost ~0.4 s each on 2 cores: half the frames, stated in the table
