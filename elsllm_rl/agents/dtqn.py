@@ -126,8 +126,8 @@ def build(env: EnvBase, cfg) -> DTQNAgent:
     # it (DTQNAgent.set_exploration) from the frames past dtqn_prefill
     learning_frames = max(cfg.total_frames - cfg.dtqn_prefill, 1)
     duration = max(1, int(cfg.dtqn_eps_fraction * learning_frames))
-    exploration = EGreedyModule(action_spec, eps_init=cfg.dtqn_eps_start, eps_end=cfg.dtqn_eps_end,
-                                annealing_num_steps=duration)
+    # its own linear annealing (step) is not used: set_exploration sets eps from the schedule
+    exploration = EGreedyModule(action_spec, eps_init=cfg.dtqn_eps_start, eps_end=cfg.dtqn_eps_end)
     policy = TensorDictSequential(
         DTQNContextActor(net),
         QValueModule(action_space="categorical"),

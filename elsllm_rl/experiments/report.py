@@ -43,7 +43,7 @@ from elsllm_rl.experiments.specs import (
     PAPER_TABLE2,
     SPLIT_AGENTS,
     TABLE2_AGENTS,
-    seeds_for,
+    task_seeds,
 )
 from elsllm_rl.probes.report import summarize
 from elsllm_rl.run import read_metrics
@@ -137,7 +137,7 @@ def _seed_counts(budget: str, name: str) -> str:
     base = exp.seeds[budget]
     more: dict[int, list[str]] = {}
     for env in exp.envs[budget]:
-        n = max(len(seeds_for(budget, name, env, a)) for a in exp.agents)
+        n = task_seeds(budget, name, env)
         if n != base:
             more.setdefault(n, []).append(env)
     extra = "; ".join(f"{n} on {', '.join(envs)} for {', '.join(a for a in exp.agents if a in SPLIT_AGENTS)}"

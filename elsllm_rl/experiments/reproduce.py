@@ -22,6 +22,7 @@ from elsllm_rl.experiments.specs import (
     RANDOM_SEED,
     TABLE2_AGENTS,
     seeds_for,
+    task_seeds,
 )
 from elsllm_rl.experiments.study import grid_jobs, report_study
 from elsllm_rl.run import RunDir
@@ -64,10 +65,8 @@ def experiment_jobs(budget: str, only: list[str], root: pathlib.Path, out: pathl
     for name in sorted({DERIVED.get(n, n) for n in only}):
         exp = EXPERIMENTS[name]
         for env in exp.envs[budget]:
-            for seed in range(max(len(seeds_for(budget, name, env, a)) for a in exp.agents)):
-                for agent in exp.agents:
-                    if seed not in seeds_for(budget, name, env, agent):
-                        continue
+            for seed in range(task_seeds(budget, name, env)):
+                for agent in (a for a in exp.agents if seed < len(seeds_for(budget, name, env, a))):
                     jobs += grid_jobs([env], [agent], [seed], exp.frames_for(env, budget, agent), root / name,
                                       run_overrides(budget, name, agent, tuned, extra), parallel, results=out / name)
     return jobs

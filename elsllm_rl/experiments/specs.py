@@ -198,12 +198,10 @@ RANDOM_EPISODES = {"smoke": 2, "cpu": 96, "paper": 96}
 RANDOM_SEED = 1_000_000  # evaluation's seed: levels apart from every training seed's
 
 
-def seeds_for(budget: str, experiment: str | None = None, env: str | None = None,
-              agent: str | None = None) -> list[int]:
+def seeds_for(budget: str, experiment: str, env: str, agent: str) -> list[int]:
     """The seeds of a cell: the experiment's count at ``budget``, :data:`SPLIT_SEEDS` for
     the agents of :data:`SPLIT_AGENTS` on the experiment's split tasks (Figure 6's
-    :data:`SPLIT_TASKS`: seeds split between solving and failing there, issue 46); without an
-    experiment, the fewest any experiment's cell gets.
+    :data:`SPLIT_TASKS`: seeds split between solving and failing there, issue 46).
 
     Examples:
         >>> len(seeds_for("cpu", "fig6", "Unlock", "ppo")), len(seeds_for("cpu", "fig6", "FourRooms", "ppo"))
@@ -211,9 +209,17 @@ def seeds_for(budget: str, experiment: str | None = None, env: str | None = None
         >>> len(seeds_for("cpu", "fig8", "Unlock", "elsllm")), seeds_for("smoke", "fig6", "FourRooms", "ppo")
         (5, [0])
     """
-    if experiment is None:
-        return list(range(min(e.seeds[budget] for e in EXPERIMENTS.values())))
     count = EXPERIMENTS[experiment].seeds[budget]
     if budget != "smoke" and env in EXPERIMENTS[experiment].split and agent in SPLIT_AGENTS:
         count = max(count, SPLIT_SEEDS)
     return list(range(count))
+
+
+def task_seeds(budget: str, experiment: str, env: str) -> int:
+    """The most seeds any of the experiment's agents has on ``env`` (:func:`seeds_for`).
+
+    Examples:
+        >>> task_seeds("cpu", "fig6", "FourRooms"), task_seeds("cpu", "fig6", "Unlock")
+        (10, 7)
+    """
+    return max(len(seeds_for(budget, experiment, env, a)) for a in EXPERIMENTS[experiment].agents)

@@ -15,7 +15,9 @@ from collections.abc import Sequence
 
 import yaml
 
+from elsllm_rl.agents.dtqn import EPS_SCHEDULES
 from elsllm_rl.envs.factory import check_env_options, resolve_env_id
+from elsllm_rl.modules.dtqn import NETWORKS
 
 __all__ = [
     "CONFIG_FILES",
@@ -65,8 +67,8 @@ _CHOICES = {
     "jlp_scale": ("paper", "jl"),
     "similarity": ("dot", "cosine"),
     "dtqn_gating": ("residual", "gru"),
-    "dtqn_eps_schedule": ("geometric", "linear"),
-    "dtqn_network": ("reference", "prenorm"),
+    "dtqn_eps_schedule": EPS_SCHEDULES,
+    "dtqn_network": NETWORKS,
     "lm_dtype": ("float32", "bfloat16", "int8"),
     "settings": SETTINGS,
     "collector": ("local", "ray"),
