@@ -307,7 +307,7 @@ def validate(cfg: dict) -> None:
     if cfg["num_envs"] % cfg["num_workers"]:
         raise ValueError(f"num_envs={cfg['num_envs']} must be a multiple of num_workers={cfg['num_workers']}")
     frames = cfg["num_envs"] * cfg["rollout_len"]
-    if frames % cfg["minibatches"]:
+    if agent.loop == "ppo" and frames % cfg["minibatches"]:  # PPO's minibatches split a batch; DTQN samples slices
         raise ValueError(f"num_envs*rollout_len={frames} must be a multiple of minibatches={cfg['minibatches']}")
     for key in ("lr", "gamma", "gae_lambda", "clip_eps", "vf_coef", "max_grad_norm", "beta", "helm_beta", "ent_coef",
                 "weight_decay", "dtqn_lr"):

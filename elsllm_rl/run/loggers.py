@@ -4,6 +4,7 @@ from __future__ import annotations
 import logging
 import math
 import pathlib
+import time
 
 __all__ = ["Progress", "close_loggers", "extra_loggers", "log_row"]
 
@@ -40,19 +41,25 @@ def log_row(loggers: list, row: dict, frames: int) -> None:
 
 
 class Progress:
-    """A tqdm bar over frames (``progress=true``) or, without it, one log line an iteration.
+    """A tqdm bar over frames (``progress=true``) or, without it, log lines: one an iteration,
+    at most one every ``log_every_s`` seconds (a DTQN run stepping one frame an iteration
+    would write one a frame), and always the last.
 
     Args:
         total: the run's frame budget.
         frames_done: frames already trained (a resumed run).
         postfix: bar label -> metrics key, shown beside the bar.
         bar: draw the bar (else log lines).
+        log_every_s: the least time between two log lines.
     """
 
-    def __init__(self, total: int, frames_done: int, postfix: dict[str, str], bar: bool = True):
+    def __init__(self, total: int, frames_done: int, postfix: dict[str, str], bar: bool = True,
+                 log_every_s: float = 10.0):
         self.postfix = postfix
         self.total = total
         self.bar = None
+        self.log_every_s = log_every_s
+        self._last_log, self._last_frames = -math.inf, frames_done
         if bar:
             from tqdm import tqdm
 
@@ -62,9 +69,13 @@ class Progress:
         if self.bar is not None:
             self.bar.update(frames)
             self.bar.set_postfix({label: f"{row[key]:.2f}" for label, key in self.postfix.items()}, refresh=False)
-        else:
+        elif (now := time.monotonic()) - self._last_log >= self.log_every_s or row["frames"] >= self.total:
+            # fps over the frames since the last line (the row's own when it is the first)
+            fps = row["fps"] if self._last_log == -math.inf else (row["frames"] - self._last_frames) / (
+                now - self._last_log)
+            self._last_log, self._last_frames = now, row["frames"]
             logger.info(
-                "frames %d/%d fps %.0f %s", row["frames"], self.total, row["fps"],
+                "frames %d/%d fps %.0f %s", row["frames"], self.total, fps,
                 " ".join(f"{label} {row[key]:.3f}" for label, key in self.postfix.items()),
             )
 

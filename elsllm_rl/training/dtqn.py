@@ -206,6 +206,12 @@ def train_dtqn(cfg: dict) -> dict:
 
     agent.set_exploration(exploration_frames(0, frames_done, cfg["dtqn_prefill"]))
     frames_per_batch = cfg["num_envs"] * cfg["rollout_len"]
+    if frames_per_batch * cfg["checkpoint_every"] < 1000:
+        logger.warning(
+            "checkpoint_every=%d iterations of %d frames writes the replay buffer every %d frames: set "
+            "checkpoint_every higher (every 5000 frames is checkpoint_every=%d)", cfg["checkpoint_every"],
+            frames_per_batch, frames_per_batch * cfg["checkpoint_every"], -(-5000 // frames_per_batch),
+        )
     remaining = max(cfg["total_frames"] - frames_done, 0)
     prefill = max(cfg["dtqn_prefill"] - frames_done, 0)
     collector = Collector(

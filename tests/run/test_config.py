@@ -63,3 +63,12 @@ def test_a_tuned_agent_takes_no_per_task_value_the_sweep_did_not_try():
     assert dtqn["rollout_len"] == default_config()["rollout_len"] != 32  # not HELM's DoorKey-5x5 rollout
     procgen = load_config(["agent=ppo", "env=procgen:maze", "settings=tuned"])
     assert procgen["total_frames"] == 25_000_000  # the budgets stay
+
+
+def test_the_minibatch_rule_is_ppo_s_alone():
+    """PPO's minibatches split a batch of num_envs*rollout_len frames; DTQN samples replay
+    slices, so one env stepping one frame at a time (its reference rhythm) is a valid DTQN run."""
+    one_step = ["env=DoorKey-5x5", "num_envs=1", "rollout_len=1", "minibatches=8"]
+    with pytest.raises(ValueError, match="must be a multiple of minibatches=8"):
+        load_config(["agent=ppo", *one_step])
+    assert load_config(["agent=dtqn", *one_step])["rollout_len"] == 1
