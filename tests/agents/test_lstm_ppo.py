@@ -58,3 +58,35 @@ def test_gae_bootstraps_from_the_values_the_collector_would_have_computed():
     following = ~done[:, :-1]  # V(s_{t+1}) is the next step's V(s) wherever the episode goes on
     torch.testing.assert_close(data["next", "state_value"][:, :-1][following], step_values[:, 1:][following],
                                atol=1e-5, rtol=1e-5)
+
+
+def test_gae_bootstraps_a_truncated_episode_from_its_final_observation_and_lstm_state():
+    """At a step-limit truncation GAE's V(s_{t+1}) is the critic's value of the episode's final
+    observation, from the LSTM state the episode had reached (as SB3-contrib's RecurrentPPO
+    bootstraps from ``terminal_observation`` and its LSTM state), not from a reset state."""
+    from torchrl.objectives.value import GAE
+
+    torch.manual_seed(0)
+    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "env_options={max_steps: 7, illegal_move: stay}",
+                       "features=32", "lstm_hidden=16"])
+    env = make_agent_env(cfg, 3, 0)
+    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
+    collector = Collector(env, net.value_policy, frames_per_batch=3 * 40, total_frames=3 * 40)
+    data = next(iter(collector))
+    collector.shutdown()
+    truncated = data["next", "truncated"].squeeze(-1) & ~data["next", "terminated"].squeeze(-1)
+    assert truncated.sum() >= 5, "needs truncations inside the sequences"
+    advantage = GAE(gamma=0.99, lmbda=0.95, value_network=net.critic, average_gae=False, deactivate_vmap=True)
+    replay = data.exclude("state_value")
+    with torch.no_grad(), set_recurrent_mode(True):
+        advantage(replay)
+    final = data["next"][truncated].select("observation", "recurrent_state_h", "recurrent_state_c").clone()
+    final.set("is_init", torch.zeros(final.shape[0], 1, dtype=torch.bool))
+    with torch.no_grad():
+        expected = net.critic(final)["state_value"]
+        reset = final.clone()
+        reset["recurrent_state_h"].zero_()
+        reset["recurrent_state_c"].zero_()
+        from_reset = net.critic(reset)["state_value"]
+    assert (from_reset - expected).abs().max() > 1e-4, "the check must tell the episode's state from a reset one"
+    torch.testing.assert_close(replay["next", "state_value"][truncated], expected, atol=1e-5, rtol=1e-5)
