@@ -142,7 +142,7 @@ def _job(kind: str, seed: int, root: pathlib.Path, threads: int) -> int:
 
 
 def report(root: pathlib.Path, out: pathlib.Path) -> None:
-    from elsllm_rl.analysis import bootstrap_ci, late_rise
+    from elsllm_rl.analysis import bootstrap_ci, frames_to_return, late_rise, return_auc
     from elsllm_rl.experiments.claims import compare, plateaued
     from elsllm_rl.run import plot_runs, read_metrics
 
@@ -155,12 +155,17 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
                 if (run_dir / name).is_file():
                     shutil.copy(run_dir / name, dest / name)
     finals: dict[str, dict[int, float]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
+    aucs: dict[str, dict[int, float]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
+    reach: dict[str, dict[int, float | None]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
     rises: dict[str, list[float]] = {"lstm_ppo": [], "sb3_recurrent_ppo": []}
     for path in sorted(out.glob("*/summary.json")):
         s = json.loads(path.read_text())
         if s["frames"] >= FRAMES:
+            metrics = read_metrics(path.parent)
             finals[s["agent"]][int(s["seed"])] = s["final_return"]
-            rises[s["agent"]].append(late_rise(read_metrics(path.parent)))
+            aucs[s["agent"]][int(s["seed"])] = return_auc(metrics, FRAMES)
+            reach[s["agent"]][int(s["seed"])] = frames_to_return(metrics, 0.9)
+            rises[s["agent"]].append(late_rise(metrics))
     dirs = [p.parent for p in sorted(out.glob("*/summary.json"))]
     plot_runs(dirs, out / "curves.png", title=f"Unlock, symbolic view, {FRAMES // 1000}k frames: LSTM-PPO and "
                                               "SB3-contrib RecurrentPPO at the same settings")
@@ -179,6 +184,21 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
             mean, low, high = bootstrap_ci(list(by_seed.values()))
             each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
             lines.append(f"| {agent} | {len(by_seed)} | {each} | {mean:.3f} [{low:.3f}, {high:.3f}] |")
+    lines += [
+        "",
+        "How early each learns: the area under the return curve (`analysis.return_auc`, the frame-weighted mean "
+        "return over the run: 1 would be solved from the first frame) and the first frame count at which the "
+        "trailing 20,480-frame mean return reaches 0.9 (`analysis.frames_to_return`; never: not within the run).",
+        "",
+        "| implementation | AUC per seed | mean AUC | frames to a return of 0.9, per seed |",
+        "| --- | --- | --- | --- |",
+    ]
+    for agent, by_seed in aucs.items():
+        if by_seed:
+            each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
+            when = ", ".join(f"s{s} {'never' if v is None else f'{v / 1000:.0f}k'}"
+                             for s, v in sorted(reach[agent].items()))
+            lines.append(f"| {agent} | {each} | {sum(by_seed.values()) / len(by_seed):.3f} | {when} |")
     if finals["lstm_ppo"] and finals["sb3_recurrent_ppo"]:
         rising = not all(plateaued(x) for x in rises.values())
         c = compare(list(finals["lstm_ppo"].values()), list(finals["sb3_recurrent_ppo"].values()), rising=rising,
@@ -191,6 +211,10 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
             f"of the difference of means, alpha 0.05, margin 0.01, at least 5 seeds a side): **{c.verdict}** "
             f"(difference {c.difference:+.3f}, p {c.p:.3f}{power}).",
         ]
+        area = compare(list(aucs["lstm_ppo"].values()), list(aucs["sb3_recurrent_ppo"].values()), frames=FRAMES)
+        power = f"; detectable 80% of the time: {area.detectable:.3f}" if area.detectable == area.detectable else ""
+        lines.append(f"The AUCs by the same rule: **{area.verdict}** (difference {area.difference:+.3f}, "
+                     f"p {area.p:.3f}{power}).")
     lines += [
         "",
         "![curves](curves.png)",
