@@ -31,6 +31,7 @@ bench: setup
 	$(PY) bench/ppo_loop_overhead.py
 	$(PY) bench/train_throughput.py
 	$(PY) bench/dtqn_throughput.py
+	$(PY) bench/dtqn_replay.py
 	$(PY) bench/transfo_xl_wt103.py
 	$(PY) bench/impala_cnn.py
 	$(PY) bench/ray_collector.py

@@ -21,7 +21,7 @@ from _doc import publish
 from tensordict import TensorDict
 
 from elsllm_rl.run.checkpoint import save_checkpoint
-from elsllm_rl.training.dtqn import load_replay, make_slice_buffer, replay_state
+from elsllm_rl.training.slice_replay import load_replay, make_slice_buffer, replay_state
 
 
 def filled_buffer(steps: int):

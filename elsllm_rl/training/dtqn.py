@@ -12,8 +12,6 @@ from types import SimpleNamespace
 
 import torch
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.data.replay_buffers.samplers import SliceSampler
 from torchrl.objectives import HardUpdate
 
 from elsllm_rl.agents import get_agent, make_agent_env
@@ -21,73 +19,16 @@ from elsllm_rl.device import collector_devices, resolve_device
 from elsllm_rl.run import EpisodeLog, RunDir, finished_episodes, run_episodes
 from elsllm_rl.run.checkpoint import set_rng_states
 from elsllm_rl.run.metrics import mean_or_nan
+from elsllm_rl.training.slice_replay import load_replay, make_slice_buffer, replay_state, sample_slices
 from elsllm_rl.training.threads import default_threads
 
-__all__ = ["exploration_frames", "load_replay", "make_slice_buffer", "planned_updates", "replay_state",
-           "sample_slices", "slice_mask", "target_update_interval", "train_dtqn"]
+__all__ = ["exploration_frames", "planned_updates", "target_update_interval", "train_dtqn"]
 
 logger = logging.getLogger(__name__)
 
 #: what the replay buffer keeps of each step (the CatFrames context is rebuilt from slices)
 _STORED = ("observation", "action", "episode_step", ("collector", "traj_ids"),
            ("next", "observation"), ("next", "reward"), ("next", "terminated"), ("next", "done"))
-
-
-def make_slice_buffer(capacity: int, context: int, batch_slices: int) -> ReplayBuffer:
-    """A buffer of single steps sampled as ``[batch_slices, context]`` slices.
-
-    TorchRL's :class:`~torchrl.data.SliceSampler` in fragmented mode rebuilds each
-    trajectory from its id (``("collector", "traj_ids")``) and step number
-    (``episode_step``), so steps of several envs may interleave in the storage and a slice
-    never crosses an episode boundary. Episodes shorter than the context give shorter
-    slices, padded at the end by repeating their last step (:func:`sample_slices` sets
-    ``("collector", "mask")`` on the real positions).
-    """
-    sampler = SliceSampler(
-        slice_len=context,
-        traj_key=("collector", "traj_ids"),
-        step_key="episode_step",
-        fragmented=True,
-        strict_length=False,
-        output_layout="batch_time",
-    )
-    return ReplayBuffer(storage=LazyTensorStorage(capacity), sampler=sampler, batch_size=batch_slices * context)
-
-
-def replay_state(buffer: ReplayBuffer) -> dict:
-    """What a checkpoint keeps of the replay buffer: its filled steps, the write position, and
-    the next free trajectory id (a resumed collector numbers its trajectories from 0 again).
-
-    About 320 bytes a step on MiniGrid's symbolic view (100 MB at 300k steps)."""
-    n = len(buffer)
-    data = buffer.storage[:n].clone() if n else None  # a copy: a saved view would save the whole capacity
-    next_id = int(data.get(("collector", "traj_ids")).max()) + 1 if n else 0
-    return {"data": data, "writer": buffer.writer.state_dict(), "next_traj_id": next_id}
-
-
-def load_replay(buffer: ReplayBuffer, state: dict) -> int:
-    """Refills an empty ``buffer`` from :func:`replay_state`: the same steps at the same storage
-    positions and write cursor. Returns the offset to add to the resumed run's trajectory ids."""
-    if state["data"] is not None:
-        buffer.extend(state["data"])
-        buffer.writer.load_state_dict(state["writer"])
-    return state["next_traj_id"]
-
-
-def slice_mask(steps: torch.Tensor) -> torch.Tensor:
-    """Real positions of ``[B, T]`` slices: the sampler pads a short slice by repeating its
-    last step, so a position is real when its step number rises (or it is the first)."""
-    mask = torch.ones_like(steps, dtype=torch.bool)
-    mask[:, 1:] = steps[:, 1:] > steps[:, :-1]
-    return mask
-
-
-def sample_slices(buffer: ReplayBuffer):
-    """A ``[B, T]`` batch of slices with ``("collector", "mask")`` set."""
-    batch = buffer.sample()
-    if ("collector", "mask") not in batch.keys(True):
-        batch.set(("collector", "mask"), slice_mask(batch.get("episode_step")))
-    return batch
 
 
 def planned_updates(cfg: dict) -> int:

@@ -13,12 +13,8 @@ from elsllm_rl.agents.dtqn_loss import DTQNLoss
 from elsllm_rl.envs import make_env
 from elsllm_rl.run import load_config
 from elsllm_rl.training import train
-from elsllm_rl.training.dtqn import (
-    exploration_frames,
-    make_slice_buffer,
-    planned_updates,
-    sample_slices,
-)
+from elsllm_rl.training.dtqn import exploration_frames, planned_updates
+from elsllm_rl.training.slice_replay import make_slice_buffer, sample_slices
 
 SMALL = {"dtqn_context": 6, "dtqn_dim": 16, "dtqn_layers": 1, "dtqn_heads": 2, "dtqn_obs_embed": 2,
          "dtqn_gating": "residual", "dtqn_eps_start": 1.0, "dtqn_eps_end": 0.1, "dtqn_eps_fraction": 0.1,
@@ -234,7 +230,7 @@ def test_double_q_targets_value_the_online_argmax_with_the_target_network():
 
 
 def test_the_replay_buffer_is_checkpointed_and_restored_with_fresh_trajectory_ids(tmp_path):
-    from elsllm_rl.training.dtqn import load_replay, replay_state
+    from elsllm_rl.training.slice_replay import load_replay, replay_state
 
     keys = [
         "agent=dtqn",
