@@ -51,6 +51,8 @@ import subprocess
 import sys
 import types
 
+from _jobs import run_logged
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "results" / "dtqn_vs_reference"
 COMMIT = "9f8d72b"
@@ -186,12 +188,7 @@ def _job(kind: str, seed: int, args, threads: int) -> int:
                "env_options={obs_mode: symbolic}", "num_envs=1", "rollout_len=1", "checkpoint_every=5000",
                f"total_frames={args.prefill + args.steps}", f"dtqn_prefill={args.prefill}", f"seed={seed}",
                f"threads={threads}", "progress=false", where]
-    print(" ".join(cmd), flush=True)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir.with_suffix(".log"), "a") as f:
-        code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
-    print(f"{'finished' if code == 0 else f'FAILED ({code})'}: {run_dir}", flush=True)
-    return code
+    return run_logged(cmd, run_dir, ROOT)
 
 
 def _evaluation_rows(src: pathlib.Path, dest: pathlib.Path) -> None:

@@ -25,9 +25,10 @@ import concurrent.futures
 import json
 import pathlib
 import shutil
-import subprocess
 import sys
 import time
+
+from _jobs import run_logged
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "results" / "lstm_ppo_vs_sb3"
@@ -133,12 +134,7 @@ def _job(kind: str, seed: int, root: pathlib.Path, threads: int) -> int:
     else:
         where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
         cmd = [sys.executable, "-m", "elsllm_rl.training", *OURS, f"seed={seed}", f"threads={threads}", where]
-    print(" ".join(cmd), flush=True)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir.with_suffix(".log"), "a") as f:
-        code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT)
-    print(f"{'finished' if code == 0 else f'FAILED ({code})'}: {run_dir}", flush=True)
-    return code
+    return run_logged(cmd, run_dir, ROOT)
 
 
 def report(root: pathlib.Path, out: pathlib.Path) -> None:
