@@ -14,7 +14,9 @@ defaults otherwise (an LSTM of 256 for the actor and one for the critic, pi/vf [
 
 Each run writes a run directory under --root (``sb3_recurrent_ppo_Unlock_s<seed>`` in our
 metrics.csv / summary.json layout: one row per 2,048-frame rollout, the final-window figure
-of the last 20,480 frames; ours: a run of recipes/train.py). ``report`` copies them under
+of the last 20,480 frames; ours: a run of recipes/train.py). Both sides checkpoint and resume:
+``run`` again on the same --root goes on from where each run stopped (SB3's side every 25 rollouts;
+see :func:`run_sb3`). ``report`` copies them under
 docs/results/lstm_ppo_vs_sb3/, draws curves.png and writes README.md with the final returns,
 mean over seeds, and the difference by the project's verdict rule.
 """
@@ -33,6 +35,7 @@ from _jobs import run_logged
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "results" / "lstm_ppo_vs_sb3"
 FRAMES = 600_000
+SB3_CHECKPOINT_EVERY = 25  # rollouts (51,200 frames) between the SB3 side's checkpoints
 ENVS, STEPS, EPOCHS, MINIBATCHES = 32, 64, 4, 8
 SETTINGS = dict(learning_rate=2.5e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2, ent_coef=0.01, vf_coef=0.5,
                 max_grad_norm=0.5)
@@ -67,7 +70,14 @@ def make_sb3_env(seed: int):
 
 
 def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
-    """SB3-contrib's RecurrentPPO on Unlock; metrics.csv and summary.json in our layout."""
+    """SB3-contrib's RecurrentPPO on Unlock; metrics.csv and summary.json in our layout.
+
+    Every ``SB3_CHECKPOINT_EVERY`` rollouts, before collecting the next one, it saves the model
+    (weights, optimiser, timestep count) with SB3's own ``save`` and our episode log beside it;
+    started again on the same run directory, it resumes from there. A resumed run starts its envs
+    from fresh episodes and its LSTM states from zero at the resume frame (SB3 does not save them),
+    so it is not bit-identical to an uninterrupted one: one extra episode boundary per env.
+    """
     import torch
     from sb3_contrib import RecurrentPPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -80,13 +90,38 @@ def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
 
     torch.set_num_threads(threads)
     run_dir.mkdir(parents=True, exist_ok=True)
-    venv = DummyVecEnv([lambda i=i: Monitor(make_sb3_env(seed * 1000 + i)) for i in range(ENVS)])
-    log, writer = EpisodeLog(), MetricsWriter(run_dir / "metrics.csv", None)
+    model_path, log_path = run_dir / "sb3_checkpoint.zip", run_dir / "sb3_checkpoint_log.json"
+    log = EpisodeLog()
+    resume = model_path.is_file() and log_path.is_file()
+    env_seed = seed * 1000
+    if resume:
+        saved = json.loads(log_path.read_text())
+        log.load_state_dict(saved["episodes"])
+        env_seed += 100 * saved["iteration"]  # fresh episodes, not a replay of the first ones
+    venv = DummyVecEnv([lambda i=i: Monitor(make_sb3_env(env_seed + i)) for i in range(ENVS)])
+    if resume:
+        model = RecurrentPPO.load(model_path, env=venv, device="cpu")
+        iteration = saved["iteration"]
+        print(f"resuming from {model_path} at {model.num_timesteps} frames", flush=True)
+    else:
+        model = RecurrentPPO("MlpLstmPolicy", venv, n_steps=STEPS, batch_size=ENVS * STEPS // MINIBATCHES,
+                             n_epochs=EPOCHS, seed=seed, verbose=0, device="cpu", **SETTINGS)
+        iteration = 0
+    writer = MetricsWriter(run_dir / "metrics.csv", iteration if resume else None)
 
     class Record(BaseCallback):
         def __init__(self):
             super().__init__()
-            self.returns, self.lengths, self.t0, self.iteration = [], [], time.perf_counter(), 0
+            self.returns, self.lengths, self.t0, self.iteration = [], [], time.perf_counter(), iteration
+
+        def _on_rollout_start(self) -> None:
+            # the weights have just been updated on the last rollout: a consistent point to save
+            if self.iteration and self.iteration % SB3_CHECKPOINT_EVERY == 0:
+                tmp = run_dir / "sb3_checkpoint.tmp.zip"
+                self.model.save(tmp)
+                write_json(log_path.with_suffix(".tmp"), {"iteration": self.iteration, "episodes": log.state_dict()})
+                tmp.replace(model_path)
+                log_path.with_suffix(".tmp").replace(log_path)
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -110,9 +145,7 @@ def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
                           "time_collect": now - self.t0, "time_update": 0.0})
             self.returns, self.lengths, self.t0 = [], [], now
 
-    model = RecurrentPPO("MlpLstmPolicy", venv, n_steps=STEPS, batch_size=ENVS * STEPS // MINIBATCHES,
-                         n_epochs=EPOCHS, seed=seed, verbose=0, device="cpu", **SETTINGS)
-    model.learn(total_timesteps=FRAMES, callback=Record())
+    model.learn(total_timesteps=FRAMES - model.num_timesteps, callback=Record(), reset_num_timesteps=not resume)
     writer.close()
     config = {"agent": "sb3_recurrent_ppo", "env": "Unlock", "seed": seed, "peer": "sb3-contrib 2.9.2",
               "policy": "MlpLstmPolicy", "n_envs": ENVS, "n_steps": STEPS, "n_epochs": EPOCHS,
