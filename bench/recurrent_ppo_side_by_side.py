@@ -268,13 +268,15 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--which", nargs="+", default=["sb3", "ours"], choices=["sb3", "ours"])
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch threads a run (default: 1 when --jobs > 1, else 2)")
     parser.add_argument("--root", type=pathlib.Path, default=ROOT / "runs" / "lstm_ppo_vs_sb3")
     parser.add_argument("--out", type=pathlib.Path, default=OUT)
     args = parser.parse_args(argv)
     if args.command == "report":
         report(args.root, args.out)
         return 0
-    threads = 1 if args.jobs > 1 else 2
+    threads = args.threads or (1 if args.jobs > 1 else 2)
     jobs = [(kind, seed) for seed in args.seeds for kind in args.which]
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         codes = list(pool.map(lambda j: _job(j[0], j[1], args.root, threads), jobs))
