@@ -72,6 +72,7 @@ _CHOICES = {
     "lm_dtype": ("float32", "bfloat16", "int8"),
     "settings": SETTINGS,
     "collector": ("local", "ray"),
+    "advantage_norm": ("auto", "batch", "minibatch", "none"),
 }
 #: the extra loggers ``loggers=`` accepts (torchrl.record.loggers)
 LOGGERS = ("tensorboard", "wandb", "csv")
@@ -313,12 +314,14 @@ def validate(cfg: dict) -> None:
                 "weight_decay", "dtqn_lr"):
         if not _is_number(cfg[key]) or cfg[key] < 0:
             raise ValueError(f"{key} must be a number >= 0, got {cfg[key]!r}")
+    if not _is_number(cfg["adam_eps"]) or cfg["adam_eps"] <= 0:
+        raise ValueError(f"adam_eps must be a number > 0, got {cfg['adam_eps']!r}")
     if cfg["ent_coef_final"] is not None and (not _is_number(cfg["ent_coef_final"]) or cfg["ent_coef_final"] < 0):
         raise ValueError(f"ent_coef_final must be null or a number >= 0, got {cfg['ent_coef_final']!r}")
     for key, accepted in _CHOICES.items():
         if cfg[key] not in accepted:
             raise ValueError(f"{key} must be one of {', '.join(accepted)}; got {cfg[key]!r}")
-    for key in ("lr_anneal", "progress", "lstm_skip", "dtqn_double_q"):
+    for key in ("lr_anneal", "progress", "lstm_skip", "dtqn_double_q", "gae_per_epoch"):
         if not isinstance(cfg[key], bool):
             raise ValueError(f"{key} must be true or false, got {cfg[key]!r}")
     if not isinstance(cfg["belief_start_cache"], int) or cfg["belief_start_cache"] < 0:

@@ -58,7 +58,8 @@ def train_ppo(cfg: dict) -> dict:
     device = resolve_device(cfg["device"])
     env = make_agent_env(cfg, envs_per_worker, env_seed)
     net = agent.build(env, SimpleNamespace(**cfg)).to(device)
-    optimizer = torch.optim.AdamW(net.trainable_parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    optimizer = torch.optim.AdamW(net.trainable_parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"],
+                                  eps=cfg["adam_eps"])
     loss_module = make_ppo_loss(cfg, net)
     loss_module.to(device)  # its coefficient buffers beside the parameters
     advantage = GAE(
@@ -168,10 +169,27 @@ def make_ppo_loss(cfg: dict, net: ActorCritic) -> ClipPPOLoss:
         entropy_coeff=cfg["ent_coef"],
         critic_coeff=cfg["vf_coef"],
         loss_critic_type="l2",
-        # minibatches of whole env sequences (LSTM-PPO, the ablations) hold few episodes
-        # each: their advantages are normalised over the whole batch in _update instead
-        normalize_advantage=not net.sequence_minibatches,
+        normalize_advantage=advantage_norm(cfg, net) == "minibatch",
     )
+
+
+def advantage_norm(cfg: dict, net: ActorCritic) -> str:
+    """Where advantages are normalised: ``"batch"``, ``"minibatch"`` or ``"none"``.
+
+    ``advantage_norm: auto`` picks per minibatch, except where minibatches are whole env
+    sequences (LSTM-PPO, the ablations): those hold few episodes each, so the whole batch
+    (see :func:`_normalized`).
+
+    Examples:
+        >>> from elsllm_rl.agents.actor_critic import ActorCritic
+        >>> lstm = ActorCritic(None, None, None, None, recurrent=True)
+        >>> advantage_norm({"advantage_norm": "auto"}, lstm), advantage_norm({"advantage_norm": "minibatch"}, lstm)
+        ('batch', 'minibatch')
+    """
+    mode = cfg.get("advantage_norm", "auto")
+    if mode == "auto":
+        return "batch" if net.sequence_minibatches else "minibatch"
+    return mode
 
 
 def _normalized(advantage: torch.Tensor) -> torch.Tensor:
@@ -189,19 +207,24 @@ def _update(cfg, net: ActorCritic, data: TensorDictBase, advantage, loss_module,
 
     Each minibatch runs the shared ``net.trunk`` once, then the loss over the heads (see
     :func:`make_ppo_loss`); the agent's hooks run before each epoch's GAE, before each
-    minibatch's loss and after the epochs.
+    minibatch's loss and after the epochs. GAE runs before every epoch with the current
+    critic, or before the first alone (``gae_per_epoch: false``); advantages are normalised
+    where :func:`advantage_norm` says.
     """
     sums: dict[str, float] = {}
     count = 0
     params = net.trainable_parameters()
     hooks = net.hooks
+    over_batch = advantage_norm(cfg, net) == "batch"
     for epoch in range(cfg["epochs"]):
         hooks.before_epoch(data)
-        with torch.no_grad(), set_recurrent_mode(net.recurrent):
-            advantage(data)
+        if epoch == 0 or cfg.get("gae_per_epoch", True):
+            with torch.no_grad(), set_recurrent_mode(net.recurrent):
+                advantage(data)
+            if over_batch:
+                data.set("advantage", _normalized(data.get("advantage")))
         if net.sequence_minibatches:
             # whole env sequences per minibatch: the LSTM (or the LM) sees its episodes in order
-            data.set("advantage", _normalized(data.get("advantage")))
             perm = torch.randperm(data.shape[0]).chunk(cfg["minibatches"])
             batches = ((data[idx], idx) for idx in perm)
         else:

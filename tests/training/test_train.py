@@ -272,3 +272,72 @@ def test_the_ablations_take_elsllms_tuned_settings():
     for agent in ("elsllm_train_input", "elsllm_train_llm"):
         cfg = load_config([f"agent={agent}", "env=Unlock", "settings=tuned"])
         assert [cfg[k] for k in keys] == [elsllm[k] for k in keys], agent
+
+
+def _lstm_batch(cfg):
+    from types import SimpleNamespace
+
+    from torchrl.collectors import Collector
+
+    from elsllm_rl.agents import get_agent, make_agent_env
+
+    env = make_agent_env(cfg, 4, 0)
+    net = get_agent(cfg["agent"]).build(env, SimpleNamespace(**cfg))
+    collector = Collector(env, net.actor, frames_per_batch=64, total_frames=64, auto_register_policy_transforms=False)
+    data = next(iter(collector)).reshape(4, -1)
+    collector.shutdown()
+    return net, data
+
+
+@pytest.mark.parametrize("per_epoch, calls", [(True, 3), (False, 1)])
+def test_gae_runs_before_every_epoch_or_once_per_batch(per_epoch, calls):
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.objectives.value import GAE
+
+    from elsllm_rl.training.ppo import _update, make_ppo_loss
+
+    cfg = load_config(["agent=lstm_ppo", *TINY[:-1], "epochs=3", f"gae_per_epoch={str(per_epoch).lower()}"])
+    net, data = _lstm_batch(cfg)
+    gae = GAE(gamma=0.99, lmbda=0.95, value_network=net.critic, average_gae=False, deactivate_vmap=True)
+    seen = []
+
+    def counting(td):
+        seen.append(1)
+        return gae(td)
+
+    optimizer = torch.optim.AdamW(net.trainable_parameters(), lr=1e-3)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(64), batch_size=32)
+    _update(cfg, net, data, counting, make_ppo_loss(cfg, net), optimizer, buffer)
+    assert len(seen) == calls
+
+
+@pytest.mark.parametrize("mode, over_batch, in_loss", [("auto", True, False), ("batch", True, False),
+                                                       ("minibatch", False, True), ("none", False, False)])
+def test_advantage_norm_normalises_over_the_batch_per_minibatch_or_not_at_all(mode, over_batch, in_loss):
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.objectives.value import GAE
+
+    from elsllm_rl.training.ppo import _update, make_ppo_loss
+
+    cfg = load_config(["agent=lstm_ppo", *TINY[:-1], "epochs=1", f"advantage_norm={mode}"])
+    net, data = _lstm_batch(cfg)
+    gae = GAE(gamma=0.99, lmbda=0.95, value_network=net.critic, average_gae=False, deactivate_vmap=True)
+    loss = make_ppo_loss(cfg, net)
+    assert loss.normalize_advantage is in_loss
+    optimizer = torch.optim.AdamW(net.trainable_parameters(), lr=0.0)  # the critic stays as GAE saw it
+    _update(cfg, net, data, gae, loss, optimizer, ReplayBuffer(storage=LazyTensorStorage(64), batch_size=32))
+    adv = data.get("advantage")
+    normalised = abs(float(adv.mean())) < 1e-5 and abs(float(adv.std()) - 1) < 1e-4
+    assert normalised is over_batch
+
+
+def test_adam_eps_reaches_the_optimiser_and_bad_values_are_named(tmp_path):
+    train(_cfg(tmp_path, "agent=ppo", "total_frames=64", "adam_eps=1e-5"))
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert state["optimizer"]["param_groups"][0]["eps"] == 1e-5
+    with pytest.raises(ValueError, match="adam_eps must be a number > 0"):
+        load_config(["adam_eps=0"])
+    with pytest.raises(ValueError, match="advantage_norm must be one of auto, batch, minibatch, none"):
+        load_config(["advantage_norm=epoch"])
+    with pytest.raises(ValueError, match="gae_per_epoch must be true or false"):
+        load_config(["gae_per_epoch=once"])

@@ -29,6 +29,9 @@ minibatches: 8
 lr: 1.0e-4
 lr_anneal: false         # linear decay of the learning rate to 0
 weight_decay: 0.0        # AdamW
+adam_eps: 1.0e-8         # AdamW's epsilon (torch's default; SB3's PPO: 1e-5)
+advantage_norm: auto     # auto: per minibatch, or over the whole batch where minibatches are whole env sequences (LSTM-PPO, the ablations) | batch | minibatch | none
+gae_per_epoch: true      # recompute GAE with the current critic before every epoch (true) or once per batch (false, as SB3 and CleanRL do)
 gamma: 0.99
 gae_lambda: 0.99
 clip_eps: 0.2
