@@ -1,6 +1,7 @@
 """The actor-critic every PPO agent trains: the feature trunk, the actor and critic heads."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
@@ -87,9 +88,12 @@ class ActorCritic:
         critic: the value operator GAE and the loss use (trunk and critic head).
         operator: both, sharing the trunk.
         trunk: the shared part, run once per minibatch before the loss's heads.
-        recurrent: the trunk holds an LSTM (run in recurrent mode over sequences).
+        recurrent: the trunk (or each head) holds an LSTM (run in recurrent mode over
+            sequences).
         hooks: the learner hooks of a belief trained in the policy (the ablations);
             the default does nothing.
+        critic_in_collection: the critic holds state of its own (its own LSTM), so the
+            collector runs the whole operator to step it, not the actor alone.
     """
 
     actor: ProbabilisticActor
@@ -98,11 +102,18 @@ class ActorCritic:
     trunk: TensorDictModuleBase
     recurrent: bool = False
     hooks: PPOHooks = field(default_factory=PPOHooks)
+    critic_in_collection: bool = False
+
+    @property
+    def collect_module(self) -> TensorDictModuleBase:
+        """What the collector's workers run: the actor, or the whole operator where the
+        critic keeps a recurrent state of its own that collection must step."""
+        return self.operator if self.critic_in_collection else self.actor
 
     @property
     def policy(self) -> TensorDictModuleBase:
         """What the collector runs."""
-        return self.hooks.collect_policy(self.actor)
+        return self.hooks.collect_policy(self.collect_module)
 
     @property
     def value_policy(self) -> TensorDictModuleBase:
@@ -142,8 +153,8 @@ def build_actor_critic(
     belief_key: str | None = None,
     belief_dim: int | None = None,
     features: int = 256,
-    recurrent: LSTMModule | None = None,
-    recurrent_out_key: str | None = None,
+    recurrent: Callable[[int, str], LSTMModule] | None = None,
+    recurrent_shared: bool = True,
     recurrent_skip: bool = False,
     actor_hidden: int = 128,
     critic_hidden: int = 512,
@@ -158,8 +169,12 @@ def build_actor_critic(
         belief_dim: its width (default: read from the env's spec; the ablations compute
             the belief in the policy, so the env has no spec for it).
         features: CNN output width.
-        recurrent: an LSTM run on the features (LSTM-PPO), reading ``"features"``.
-        recurrent_out_key: the LSTM's output key.
+        recurrent: LSTM-PPO's LSTM: ``recurrent(input_width, role)`` gives an
+            ``LSTMModule`` reading ``"features"``, ``role`` being ``"shared"``, or
+            ``"actor"`` and ``"critic"`` (each with recurrent-state keys of its own).
+        recurrent_shared: one LSTM in the trunk, shared by the two heads, or one in each
+            head (SB3-contrib RecurrentPPO's default); the collector then runs the whole
+            operator so that the critic's LSTM is stepped too.
         recurrent_skip: the heads read ``concat(features, LSTM output)`` rather than the
             LSTM output alone, as ELSLLM's heads read ``concat(features, belief)``.
         hooks: the learner hooks of a belief the policy computes and trains (the ablations).
@@ -167,31 +182,45 @@ def build_actor_critic(
     shape, low, high = observation_bounds(env)
     encoder = ObservationEncoder(shape, low, high, features=features, kind=encoder_kind)
     in_keys = ["observation"] + ([belief_key] if belief_key else [])
-    width = features
+    width = encoder.features
     if belief_key:
         width += belief_dim if belief_dim is not None else int(env.observation_spec[belief_key].shape[-1])
     trunk = TensorDictModule(FeatureNet(encoder), in_keys=in_keys, out_keys=["features"])
-    head_key = "features"
-    if recurrent is not None:
-        trunk = TensorDictSequential(trunk, recurrent)
-        head_key = recurrent_out_key
-        hidden = int(recurrent.lstm.hidden_size)
-        width = width + hidden if recurrent_skip else hidden
-        if recurrent_skip:
-            skip = TensorDictModule(Concat(), in_keys=["features", recurrent_out_key], out_keys=["head_input"])
-            trunk = TensorDictSequential(trunk, skip)
-            head_key = "head_input"
+
+    def through_lstm(role: str) -> tuple[list[TensorDictModuleBase], str, int]:
+        lstm = recurrent(width, role)
+        out = lstm.out_keys[0]
+        hidden = int(lstm.lstm.hidden_size)
+        if not recurrent_skip:
+            return [lstm], out, hidden
+        key = "head_input" if role == "shared" else f"head_input_{role}"
+        return [lstm, TensorDictModule(Concat(), in_keys=["features", out], out_keys=[key])], key, width + hidden
+
+    actor_key = critic_key = "features"
+    actor_width = critic_width = width
+    actor_pre: list[TensorDictModuleBase] = []
+    critic_pre: list[TensorDictModuleBase] = []
+    if recurrent is not None and recurrent_shared:
+        modules, actor_key, actor_width = through_lstm("shared")
+        critic_key, critic_width = actor_key, actor_width
+        trunk = TensorDictSequential(trunk, *modules)
+    elif recurrent is not None:
+        actor_pre, actor_key, actor_width = through_lstm("actor")
+        critic_pre, critic_key, critic_width = through_lstm("critic")
     action_spec = env.full_action_spec[env.action_key]
     n_actions = int(action_spec.space.n)
+    logits = TensorDictModule(actor_head(actor_width, n_actions, actor_hidden), in_keys=[actor_key],
+                              out_keys=["logits"])
     policy_head = ProbabilisticActor(
-        TensorDictModule(actor_head(width, n_actions, actor_hidden), in_keys=[head_key], out_keys=["logits"]),
+        TensorDictSequential(*actor_pre, logits) if actor_pre else logits,
         in_keys=["logits"],
         out_keys=["action"],
         distribution_class=torch.distributions.Categorical,
         return_log_prob=True,
         spec=action_spec,
     )
-    value_head = ValueOperator(critic_head(width, critic_hidden), in_keys=[head_key])
+    value = ValueOperator(critic_head(critic_width, critic_hidden), in_keys=[critic_key])
+    value_head = TensorDictSequential(*critic_pre, value) if critic_pre else value
     operator = ActorValueOperator(trunk, policy_head, value_head)
     return ActorCritic(
         actor=operator.get_policy_operator(),
@@ -200,4 +229,5 @@ def build_actor_critic(
         trunk=trunk,
         recurrent=recurrent is not None,
         hooks=hooks if hooks is not None else PPOHooks(),
+        critic_in_collection=recurrent is not None and not recurrent_shared,
     )

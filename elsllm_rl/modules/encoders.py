@@ -8,7 +8,7 @@ from torch import nn
 
 __all__ = ["ImpalaCNN", "ObservationEncoder", "VisionTransformer", "encoder_kind_for"]
 
-_KINDS = ("minigrid_symbolic", "grid_rgb", "minigrid_rgb", "impala", "vit")
+_KINDS = ("minigrid_symbolic", "grid_rgb", "minigrid_rgb", "impala", "vit", "flat")
 
 
 def encoder_kind_for(obs_shape: tuple[int, ...]) -> str:
@@ -100,8 +100,10 @@ class ObservationEncoder(nn.Module):
         obs_high: upper bound per value; the symbolic MiniGrid grid uses its true ranges.
         features: output width.
         kind: ``"auto"`` (a CNN chosen by shape, see :func:`encoder_kind_for`),
-            ``"minigrid_symbolic"``, ``"grid_rgb"``, ``"minigrid_rgb"``, ``"impala"`` or
-            ``"vit"`` (:class:`VisionTransformer`).
+            ``"minigrid_symbolic"``, ``"grid_rgb"``, ``"minigrid_rgb"``, ``"impala"``,
+            ``"vit"`` (:class:`VisionTransformer`) or ``"flat"``: no network, the scaled
+            observation flattened (SB3's ``FlattenExtractor``; its width is the
+            observation's size and ``features`` is ignored).
 
     Examples:
         >>> import torch
@@ -142,13 +144,18 @@ class ObservationEncoder(nn.Module):
             )
         elif kind == "impala":
             trunk = ImpalaCNN(c)
-        else:
+        elif kind == "vit":
             trunk = VisionTransformer(self._chw(obs_shape))
+        else:
+            trunk = nn.Flatten()
         with torch.no_grad():
             flat = trunk(torch.zeros(1, *self._chw(obs_shape))).shape[-1]
         self.trunk = trunk
-        self.head = nn.Sequential(nn.Linear(flat, features), nn.ReLU())
-        self.features = features
+        if kind == "flat":
+            self.head, self.features = nn.Identity(), flat
+        else:
+            self.head = nn.Sequential(nn.Linear(flat, features), nn.ReLU())
+            self.features = features
         # CHW frames (Procgen) go through the convolutions in NHWC memory, which oneDNN's CPU
         # kernels prefer: 1.6x faster forward + backward (bench/impala_cnn.py); the weights stay
         # contiguous. HWC grids are already NHWC after their permute.

@@ -63,7 +63,7 @@ LEGACY_VALUES = {("settings", "helm"): "per_task", ("jlp_scale", "seed"): "paper
 
 #: keys whose value is one of a fixed set
 _CHOICES = {
-    "encoder": ("auto", "vit"),
+    "encoder": ("auto", "vit", "flat"),
     "jlp_scale": ("paper", "jl"),
     "similarity": ("dot", "cosine"),
     "dtqn_gating": ("residual", "gru"),
@@ -321,7 +321,7 @@ def validate(cfg: dict) -> None:
     for key, accepted in _CHOICES.items():
         if cfg[key] not in accepted:
             raise ValueError(f"{key} must be one of {', '.join(accepted)}; got {cfg[key]!r}")
-    for key in ("lr_anneal", "progress", "lstm_skip", "dtqn_double_q", "gae_per_epoch"):
+    for key in ("lr_anneal", "progress", "lstm_skip", "lstm_shared", "dtqn_double_q", "gae_per_epoch"):
         if not isinstance(cfg[key], bool):
             raise ValueError(f"{key} must be true or false, got {cfg[key]!r}")
     if not isinstance(cfg["belief_start_cache"], int) or cfg["belief_start_cache"] < 0:

@@ -78,7 +78,8 @@ def train_ppo(cfg: dict) -> dict:
     in_process = workers == 1 and cfg["collector"] == "local"
     if not in_process:
         env.close()  # each worker builds its own env batch and frozen LM
-    collector = make_collector(cfg, env if in_process else None, net.policy, net.actor, remaining, env_seed, device)
+    collector = make_collector(cfg, env if in_process else None, net.policy, net.collect_module, remaining, env_seed,
+                               device)
     run.start(cfg)
     recorder = run.recorder(cfg, frames_done, start_iteration if state else None,
                             {"ret": "episode_return", "succ": "success_rate"})
@@ -99,6 +100,9 @@ def train_ppo(cfg: dict) -> dict:
             t_update = time.perf_counter()
             collect_time = t_update - t_collect
             data = data.reshape(-1, data.shape[-1]).to(device)  # (envs, time), on the learner's device
+            # a collector that ran the whole operator (a critic with its own LSTM) recorded
+            # V(s_t); GAE recomputes it, and stacks root and next entries that must match
+            data = data.exclude("state_value")
             iteration += 1
             frames_done += data.numel()
             progress_frac = frames_done / cfg["total_frames"]

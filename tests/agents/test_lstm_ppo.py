@@ -10,38 +10,52 @@ from torchrl.modules import set_recurrent_mode
 from elsllm_rl.agents import get_agent, make_agent_env
 from elsllm_rl.run import load_config
 
+SHARED = pytest.mark.parametrize("shared", [True, False], ids=["shared_lstm", "actor_and_critic_lstms"])
 
+
+def _states(td) -> list[str]:
+    return [k for k in td.keys() if isinstance(k, str) and k.startswith("recurrent_state")]
+
+
+@SHARED
 @pytest.mark.parametrize("skip", [True, False])
-def test_recurrent_mode_replays_what_collection_computed(skip):
-    """Logits recomputed over whole sequences (is_init resets inside) equal the step-by-step ones."""
-    cfg = load_config(
-        ["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16", f"lstm_skip={str(skip).lower()}"]
-    )
+def test_recurrent_mode_replays_what_collection_computed(skip, shared):
+    """Logits and values recomputed over whole sequences (is_init resets inside) equal the
+    step-by-step ones the collector computed, for one LSTM or one each."""
+    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16",
+                       f"lstm_skip={str(skip).lower()}", f"lstm_shared={str(shared).lower()}"])
     env = make_agent_env(cfg, 3, 0)
     net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
     first = next(m for m in net.operator.get_policy_head().modules() if isinstance(m, torch.nn.Linear))
     assert first.in_features == (32 + 16 if skip else 16)  # the actor's input width shows the skip
-    collector = Collector(env, net.actor, frames_per_batch=3 * 40, total_frames=3 * 40)
+    lstms = [m for m in net.operator.modules() if isinstance(m, torch.nn.LSTM)]
+    assert len(lstms) == (1 if shared else 2)
+    collector = Collector(env, net.policy, frames_per_batch=3 * 40, total_frames=3 * 40)
     data = next(iter(collector))
     collector.shutdown()
     assert data["is_init"][:, 1:].any(), "needs episode starts inside the sequences"
-    replay = data.select(
-        *[k for k in data.keys() if k in ("observation", "is_init", "recurrent_state_h", "recurrent_state_c")]
-    ).clone()
-    replay.set("recurrent_state_h", data["recurrent_state_h"].clone())
+    assert len(_states(data)) == (2 if shared else 4)
+    replay = data.select("observation", "is_init", *_states(data)).clone()
     with torch.no_grad(), set_recurrent_mode(True):
-        out = net.actor(replay)
+        out = net.actor(replay.clone())
+        values = net.critic(replay.clone())["state_value"]
     torch.testing.assert_close(out["logits"], data["logits"], atol=1e-5, rtol=1e-5)
+    if not shared:  # the collector ran the critic's LSTM too, and recorded its values
+        assert net.critic_in_collection
+        torch.testing.assert_close(values, data["state_value"], atol=1e-5, rtol=1e-5)
+        assert data["recurrent_state_h_critic"][:, 1:].abs().sum() > 0, "the critic's state was stepped"
 
 
-def test_gae_bootstraps_from_the_values_the_collector_would_have_computed():
+@SHARED
+def test_gae_bootstraps_from_the_values_the_collector_would_have_computed(shared):
     """GAE in recurrent mode: V(s_t) and V(s_{t+1}) over whole sequences, with episodes ending
     inside them, equal the critic's step-by-step values (the LSTM reset where an episode starts,
     not carried over from the episode before)."""
     from torchrl.objectives.value import GAE
 
     torch.manual_seed(0)
-    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16"])
+    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16",
+                       f"lstm_shared={str(shared).lower()}"])
     env = make_agent_env(cfg, 3, 0)
     net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
     collector = Collector(env, net.value_policy, frames_per_batch=3 * 60, total_frames=3 * 60)
@@ -60,7 +74,8 @@ def test_gae_bootstraps_from_the_values_the_collector_would_have_computed():
                                atol=1e-5, rtol=1e-5)
 
 
-def test_gae_bootstraps_a_truncated_episode_from_its_final_observation_and_lstm_state():
+@SHARED
+def test_gae_bootstraps_a_truncated_episode_from_its_final_observation_and_lstm_state(shared):
     """At a step-limit truncation GAE's V(s_{t+1}) is the critic's value of the episode's final
     observation, from the LSTM state the episode had reached (as SB3-contrib's RecurrentPPO
     bootstraps from ``terminal_observation`` and its LSTM state), not from a reset state."""
@@ -68,7 +83,7 @@ def test_gae_bootstraps_a_truncated_episode_from_its_final_observation_and_lstm_
 
     torch.manual_seed(0)
     cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "env_options={max_steps: 7, illegal_move: stay}",
-                       "features=32", "lstm_hidden=16"])
+                       "features=32", "lstm_hidden=16", f"lstm_shared={str(shared).lower()}"])
     env = make_agent_env(cfg, 3, 0)
     net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
     collector = Collector(env, net.value_policy, frames_per_batch=3 * 40, total_frames=3 * 40)
@@ -80,13 +95,13 @@ def test_gae_bootstraps_a_truncated_episode_from_its_final_observation_and_lstm_
     replay = data.exclude("state_value")
     with torch.no_grad(), set_recurrent_mode(True):
         advantage(replay)
-    final = data["next"][truncated].select("observation", "recurrent_state_h", "recurrent_state_c").clone()
+    final = data["next"][truncated].select("observation", *_states(data["next"])).clone()
     final.set("is_init", torch.zeros(final.shape[0], 1, dtype=torch.bool))
     with torch.no_grad():
         expected = net.critic(final)["state_value"]
         reset = final.clone()
-        reset["recurrent_state_h"].zero_()
-        reset["recurrent_state_c"].zero_()
+        for key in _states(reset):
+            reset[key].zero_()
         from_reset = net.critic(reset)["state_value"]
     assert (from_reset - expected).abs().max() > 1e-4, "the check must tell the episode's state from a reset one"
     torch.testing.assert_close(replay["next", "state_value"][truncated], expected, atol=1e-5, rtol=1e-5)

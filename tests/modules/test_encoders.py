@@ -46,3 +46,16 @@ def test_chw_frames_run_in_nhwc_memory_with_the_same_result():
     batched = torch.vmap(enc)(obs[None].expand(2, -1, -1, -1, -1))  # GAE runs the critic under vmap
     torch.testing.assert_close(batched[0], fast, atol=1e-5, rtol=1e-5)
     assert not ObservationEncoder((7, 7, 3), 0, 10, features=8).nhwc_input  # HWC grids: NHWC after their permute
+
+
+def test_flat_encoder_is_the_scaled_observation_flattened():
+    import torch
+
+    from elsllm_rl.modules.encoders import ObservationEncoder
+
+    enc = ObservationEncoder((7, 7, 3), 0, torch.tensor([10.0, 5.0, 2.0]), features=64, kind="flat")
+    obs = torch.randint(0, 3, (2, 5, 7, 7, 3), dtype=torch.uint8)
+    out = enc(obs)
+    assert out.shape == (2, 5, 147) and enc.features == 147 and not list(enc.parameters())
+    expected = (obs.float() / torch.tensor([10.0, 5.0, 2.0])).permute(0, 1, 4, 2, 3).reshape(2, 5, 147)
+    torch.testing.assert_close(out, expected)

@@ -341,3 +341,24 @@ def test_adam_eps_reaches_the_optimiser_and_bad_values_are_named(tmp_path):
         load_config(["advantage_norm=epoch"])
     with pytest.raises(ValueError, match="gae_per_epoch must be true or false"):
         load_config(["gae_per_epoch=once"])
+
+
+@pytest.mark.parametrize("variant", [["lstm_shared=false"], ["lstm_shared=false", "num_workers=2"],
+                                     ["encoder=flat", "lstm_skip=false"]],
+                         ids=["actor_and_critic_lstms", "actor_and_critic_lstms_two_workers", "flat_input"])
+def test_lstm_ppo_variants_train_and_resume(tmp_path, variant):
+    """SB3-contrib RecurrentPPO's choices (issue 48): an LSTM each for actor and critic (the
+    workers then run the critic's LSTM too), the flattened observation as the LSTM's input."""
+    summary = train(_cfg(tmp_path, "agent=lstm_ppo", "total_frames=64", *variant))
+    assert summary["frames"] == 64
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    keys = "".join(state["policy"])
+    if "lstm_shared=false" in variant:
+        assert keys.count("weight_ih_l0") == 2
+    if "encoder=flat" in variant:
+        assert keys.count("weight_ih_l0") == 1
+        assert not [k for k in state["policy"] if "encoder" in k and k.endswith((".weight", ".bias"))]  # no CNN
+        assert state["policy"][next(k for k in state["policy"] if k.endswith("weight_ih_l0"))].shape[-1] == 147
+    resumed = train(load_config([*TINY, "agent=lstm_ppo", "total_frames=128", *variant,
+                                 f"resume={tmp_path / 'run'}"]))
+    assert resumed["frames"] == 128
