@@ -136,7 +136,7 @@ class TrainedBeliefHooks(PPOHooks):
 
 def _finish(env: EnvBase, cfg, belief: TrainableBelief) -> ActorCritic:
     return build_actor_critic(env, belief_key="belief", belief_dim=belief.lm.width, features=cfg.features,
-                              encoder_kind=cfg.encoder, hooks=TrainedBeliefHooks(belief))
+                              encoder_kind=cfg.encoder, heads=cfg.heads, hooks=TrainedBeliefHooks(belief))
 
 
 def _check_recomputable(lm: str) -> None:

@@ -14,6 +14,7 @@ from elsllm_rl.agents.base import PPOHooks
 from elsllm_rl.modules.encoders import ObservationEncoder
 
 __all__ = [
+    "HEADS",
     "ActorCritic",
     "Concat",
     "FeatureNet",
@@ -51,8 +52,22 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     return layer
 
 
-def actor_head(in_features: int, num_actions: int, hidden: int = 128) -> nn.Module:
-    """HELM's actor: Linear, LayerNorm, ReLU, Linear to the logits (small final init)."""
+#: the heads ``heads=`` picks: HELM's (the default) or SB3's ``MlpPolicy`` / ``MlpLstmPolicy``
+HEADS = ("helm", "sb3")
+
+
+def actor_head(in_features: int, num_actions: int, hidden: int = 128, kind: str = "helm") -> nn.Module:
+    """The actor, orthogonally initialised (gain sqrt(2), 0.01 on the logits).
+
+    ``kind="helm"``: HELM's Linear, LayerNorm, ReLU, Linear to the logits; ``"sb3"``:
+    SB3's ``net_arch=dict(pi=[64, 64])`` with tanh, then its ``action_net`` (``hidden`` unused).
+    """
+    if kind == "sb3":
+        return nn.Sequential(
+            _orthogonal(nn.Linear(in_features, 64), 2**0.5), nn.Tanh(),
+            _orthogonal(nn.Linear(64, 64), 2**0.5), nn.Tanh(),
+            _orthogonal(nn.Linear(64, num_actions), 0.01),
+        )
     return nn.Sequential(
         _orthogonal(nn.Linear(in_features, hidden), 2**0.5),
         nn.LayerNorm(hidden),
@@ -61,8 +76,18 @@ def actor_head(in_features: int, num_actions: int, hidden: int = 128) -> nn.Modu
     )
 
 
-def critic_head(in_features: int, hidden: int = 512) -> nn.Module:
-    """HELM's critic: Linear, ReLU, Linear to the value."""
+def critic_head(in_features: int, hidden: int = 512, kind: str = "helm") -> nn.Module:
+    """The critic, orthogonally initialised (gain sqrt(2), 1 on the value).
+
+    ``kind="helm"``: HELM's Linear, ReLU, Linear to the value; ``"sb3"``: SB3's
+    ``net_arch=dict(vf=[64, 64])`` with tanh, then its ``value_net`` (``hidden`` unused).
+    """
+    if kind == "sb3":
+        return nn.Sequential(
+            _orthogonal(nn.Linear(in_features, 64), 2**0.5), nn.Tanh(),
+            _orthogonal(nn.Linear(64, 64), 2**0.5), nn.Tanh(),
+            _orthogonal(nn.Linear(64, 1), 1.0),
+        )
     return nn.Sequential(
         _orthogonal(nn.Linear(in_features, hidden), 2**0.5), nn.ReLU(), _orthogonal(nn.Linear(hidden, 1), 1.0)
     )
@@ -159,6 +184,7 @@ def build_actor_critic(
     actor_hidden: int = 128,
     critic_hidden: int = 512,
     encoder_kind: str = "auto",
+    heads: str = "helm",
     hooks: PPOHooks | None = None,
 ) -> ActorCritic:
     """Encoder (⊕ belief) [→ LSTM] → actor and critic heads, as an ActorValueOperator.
@@ -177,6 +203,7 @@ def build_actor_critic(
             operator so that the critic's LSTM is stepped too.
         recurrent_skip: the heads read ``concat(features, LSTM output)`` rather than the
             LSTM output alone, as ELSLLM's heads read ``concat(features, belief)``.
+        heads: ``"helm"`` or ``"sb3"`` (see :func:`actor_head`, :func:`critic_head`).
         hooks: the learner hooks of a belief the policy computes and trains (the ablations).
     """
     shape, low, high = observation_bounds(env)
@@ -209,7 +236,7 @@ def build_actor_critic(
         critic_pre, critic_key, critic_width = through_lstm("critic")
     action_spec = env.full_action_spec[env.action_key]
     n_actions = int(action_spec.space.n)
-    logits = TensorDictModule(actor_head(actor_width, n_actions, actor_hidden), in_keys=[actor_key],
+    logits = TensorDictModule(actor_head(actor_width, n_actions, actor_hidden, heads), in_keys=[actor_key],
                               out_keys=["logits"])
     policy_head = ProbabilisticActor(
         TensorDictSequential(*actor_pre, logits) if actor_pre else logits,
@@ -219,7 +246,7 @@ def build_actor_critic(
         return_log_prob=True,
         spec=action_spec,
     )
-    value = ValueOperator(critic_head(critic_width, critic_hidden), in_keys=[critic_key])
+    value = ValueOperator(critic_head(critic_width, critic_hidden, heads), in_keys=[critic_key])
     value_head = TensorDictSequential(*critic_pre, value) if critic_pre else value
     operator = ActorValueOperator(trunk, policy_head, value_head)
     return ActorCritic(

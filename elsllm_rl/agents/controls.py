@@ -35,4 +35,5 @@ def zero_belief_transforms(cfg) -> list[Transform]:
 
 def build(env: EnvBase, cfg) -> ActorCritic:
     """ELSLLM's actor-critic: CNN(o_t) ⊕ belief -> actor, critic."""
-    return build_actor_critic(env, belief_key="belief", features=cfg.features, encoder_kind=cfg.encoder)
+    return build_actor_critic(env, belief_key="belief", features=cfg.features, encoder_kind=cfg.encoder,
+                              heads=cfg.heads)

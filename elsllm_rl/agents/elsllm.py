@@ -32,4 +32,5 @@ def env_transforms(cfg, **options) -> list[Transform]:
 
 
 def build(env: EnvBase, cfg) -> ActorCritic:
-    return build_actor_critic(env, belief_key="belief", features=cfg.features, encoder_kind=cfg.encoder)
+    return build_actor_critic(env, belief_key="belief", features=cfg.features, encoder_kind=cfg.encoder,
+                              heads=cfg.heads)

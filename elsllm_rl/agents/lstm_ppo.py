@@ -33,6 +33,7 @@ def build(env: EnvBase, cfg) -> ActorCritic:
     return build_actor_critic(
         env, features=cfg.features, recurrent=lambda width, role: _lstm(cfg, width, role),
         recurrent_shared=bool(cfg.lstm_shared), recurrent_skip=bool(cfg.lstm_skip), encoder_kind=cfg.encoder,
+        heads=cfg.heads,
     )
 
 

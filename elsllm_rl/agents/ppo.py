@@ -13,4 +13,4 @@ def env_transforms(cfg) -> list[Transform]:
 
 
 def build(env: EnvBase, cfg) -> ActorCritic:
-    return build_actor_critic(env, features=cfg.features, encoder_kind=cfg.encoder)
+    return build_actor_critic(env, features=cfg.features, encoder_kind=cfg.encoder, heads=cfg.heads)

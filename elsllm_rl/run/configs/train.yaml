@@ -43,6 +43,7 @@ max_grad_norm: 0.5
 # --- networks
 encoder: auto            # auto: a CNN chosen by the observation shape (IMPALA for Procgen) | vit | flat: no network, the scaled observation flattened (SB3's FlattenExtractor; features ignored)
 features: 256            # encoder output width
+heads: helm              # helm: HELM's actor (128, LayerNorm, ReLU) and critic (512, ReLU) | sb3: SB3's pi/vf [64, 64] tanh
 lstm_hidden: 256         # lstm_ppo
 lstm_skip: true          # lstm_ppo: heads read concat(CNN features, LSTM output), like ELSLLM's concat(features, belief)
 lstm_shared: true        # lstm_ppo: one LSTM for actor and critic (true) or one each (false, SB3-contrib RecurrentPPO's default)
