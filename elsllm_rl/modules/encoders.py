@@ -167,6 +167,8 @@ class ObservationEncoder(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         lead = obs.shape[: obs.ndim - 3]
         x = (obs.reshape(-1, *self.obs_shape).to(torch.float32) - self._low) * self._inv_span
+        if self.kind == "flat":  # in the observation's own layout, as SB3's FlattenExtractor
+            return x.reshape(*lead, self.features)
         if self.channels_last:
             x = x.permute(0, 3, 1, 2)
         elif self.nhwc_input:

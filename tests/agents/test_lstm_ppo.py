@@ -35,6 +35,10 @@ def test_recurrent_mode_replays_what_collection_computed(skip, shared):
     collector.shutdown()
     assert data["is_init"][:, 1:].any(), "needs episode starts inside the sequences"
     assert len(_states(data)) == (2 if shared else 4)
+    # where an episode starts the stored state is the reset one (TorchRL's recurrent mode reads
+    # it as it is; SB3 zeroes its state there): tests/agents/test_lstm_ppo_sb3.py relies on it
+    starts = data["is_init"].squeeze(-1)
+    assert all((data[key][starts] == 0).all() for key in _states(data))
     replay = data.select("observation", "is_init", *_states(data)).clone()
     with torch.no_grad(), set_recurrent_mode(True):
         out = net.actor(replay.clone())

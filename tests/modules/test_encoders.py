@@ -57,5 +57,5 @@ def test_flat_encoder_is_the_scaled_observation_flattened():
     obs = torch.randint(0, 3, (2, 5, 7, 7, 3), dtype=torch.uint8)
     out = enc(obs)
     assert out.shape == (2, 5, 147) and enc.features == 147 and not list(enc.parameters())
-    expected = (obs.float() / torch.tensor([10.0, 5.0, 2.0])).permute(0, 1, 4, 2, 3).reshape(2, 5, 147)
+    expected = (obs.float() / torch.tensor([10.0, 5.0, 2.0])).reshape(2, 5, 147)  # HWC order, as SB3's
     torch.testing.assert_close(out, expected)
