@@ -3,6 +3,7 @@ settings, frames and seeds; one curve PNG and a table of final returns (issue 48
 
     .venv/bin/pip install -e ".[peer]"          # the peer: stable-baselines3 and sb3-contrib 2.9.2
     .venv/bin/python bench/recurrent_ppo_side_by_side.py run --seeds 0 1 2 3 4 --jobs 2
+    .venv/bin/python bench/recurrent_ppo_side_by_side.py run --which sb3_all sb3_lstms --seeds 0 1 2 3 4
     .venv/bin/python bench/recurrent_ppo_side_by_side.py report
 
 The setting: MiniGrid-Unlock, the 7x7 symbolic view scaled to [0, 1] by its true ranges
@@ -19,6 +20,12 @@ of the last 20,480 frames; ours: a run of recipes/train.py). Both sides checkpoi
 see :func:`run_sb3`). ``report`` copies them under
 docs/results/lstm_ppo_vs_sb3/, draws curves.png and writes README.md with the final returns,
 mean over seeds, and the difference by the project's verdict rule.
+
+``--which`` also takes :data:`VARIANTS`: ours with SB3's choice in one respect (an LSTM each
+for actor and critic, the flattened observation as the LSTM's input, SB3's heads, advantages
+normalised per minibatch, GAE once per batch, Adam's epsilon 1e-5) or in all of them
+(``sb3_all``, SB3's network: ``tests/agents/test_lstm_ppo_sb3.py``); ``report`` compares each
+with ours at its defaults, by the same rule.
 """
 from __future__ import annotations
 
@@ -43,6 +50,25 @@ OURS = ["agent=lstm_ppo", "env=Unlock", "env_options={obs_mode: symbolic}", f"nu
         f"rollout_len={STEPS}", f"epochs={EPOCHS}", f"minibatches={MINIBATCHES}", "lr=2.5e-4", "gamma=0.99",
         "gae_lambda=0.95", "clip_eps=0.2", "ent_coef=0.01", "vf_coef=0.5", "max_grad_norm=0.5",
         f"total_frames={FRAMES}", "progress=false"]
+
+#: ours with one of SB3-contrib RecurrentPPO's choices at a time, then with all of them
+#: (issue 48's walk through what differs; docs/training.md describes each option).
+#: tests/agents/test_lstm_ppo_sb3.py checks that "sb3_all"'s network is SB3's.
+VARIANTS = {
+    "sb3_lstms": ["lstm_shared=false"],
+    "sb3_input": ["encoder=flat", "lstm_skip=false"],
+    "sb3_heads": ["heads=sb3"],
+    "sb3_adv_norm": ["advantage_norm=minibatch"],
+    "sb3_gae_once": ["gae_per_epoch=false"],
+    "sb3_adam_eps": ["adam_eps=1e-5"],
+}
+VARIANTS["sb3_all"] = [o for v in VARIANTS.values() for o in v]
+SB3, OURS_LABEL = "sb3_recurrent_ppo", "lstm_ppo"
+
+
+def run_label(kind: str) -> str:
+    """A run directory's prefix: ``sb3_recurrent_ppo``, ``lstm_ppo`` or ``lstm_ppo+<variant>``."""
+    return {"sb3": SB3, "ours": OURS_LABEL}.get(kind, f"{OURS_LABEL}+{kind}")
 
 
 def make_sb3_env(seed: int):
@@ -157,7 +183,7 @@ def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
 
 
 def _job(kind: str, seed: int, root: pathlib.Path, threads: int) -> int:
-    run_dir = root / (f"sb3_recurrent_ppo_Unlock_s{seed}" if kind == "sb3" else f"lstm_ppo_Unlock_s{seed}")
+    run_dir = root / f"{run_label(kind)}_Unlock_s{seed}"
     summary = run_dir / "summary.json"
     if summary.is_file() and json.loads(summary.read_text())["frames"] >= FRAMES:
         print(f"done already: {run_dir}", flush=True)
@@ -166,7 +192,8 @@ def _job(kind: str, seed: int, root: pathlib.Path, threads: int) -> int:
         cmd = [sys.executable, __file__, "one-sb3", str(seed), str(run_dir), str(threads)]
     else:
         where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
-        cmd = [sys.executable, "-m", "elsllm_rl.training", *OURS, f"seed={seed}", f"threads={threads}", where]
+        cmd = [sys.executable, "-m", "elsllm_rl.training", *OURS, *VARIANTS.get(kind, []), f"seed={seed}",
+               f"threads={threads}", where]
     return run_logged(cmd, run_dir, ROOT)
 
 
@@ -183,19 +210,23 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
             for name in ("metrics.csv", "summary.json", "config.json"):
                 if (run_dir / name).is_file():
                     shutil.copy(run_dir / name, dest / name)
-    finals: dict[str, dict[int, float]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
-    aucs: dict[str, dict[int, float]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
-    reach: dict[str, dict[int, float | None]] = {"lstm_ppo": {}, "sb3_recurrent_ppo": {}}
-    rises: dict[str, list[float]] = {"lstm_ppo": [], "sb3_recurrent_ppo": []}
+    finals: dict[str, dict[int, float]] = {}
+    aucs: dict[str, dict[int, float]] = {}
+    reach: dict[str, dict[int, float | None]] = {}
+    rises: dict[str, list[float]] = {}
     for path in sorted(out.glob("*/summary.json")):
         s = json.loads(path.read_text())
         if s["frames"] >= FRAMES:
+            label = path.parent.name.rsplit("_Unlock_s", 1)[0]
             metrics = read_metrics(path.parent)
-            finals[s["agent"]][int(s["seed"])] = s["final_return"]
-            aucs[s["agent"]][int(s["seed"])] = return_auc(metrics, FRAMES)
-            reach[s["agent"]][int(s["seed"])] = frames_to_return(metrics, 0.9)
-            rises[s["agent"]].append(late_rise(metrics))
-    dirs = [p.parent for p in sorted(out.glob("*/summary.json"))]
+            finals.setdefault(label, {})[int(s["seed"])] = s["final_return"]
+            aucs.setdefault(label, {})[int(s["seed"])] = return_auc(metrics, FRAMES)
+            reach.setdefault(label, {})[int(s["seed"])] = frames_to_return(metrics, 0.9)
+            rises.setdefault(label, []).append(late_rise(metrics))
+    order = [SB3, OURS_LABEL, *(run_label(v) for v in VARIANTS)]
+    labels = [k for k in order if k in finals]
+    dirs = [p.parent for p in sorted(out.glob("*/summary.json"))
+            if p.parent.name.rsplit("_Unlock_s", 1)[0] in (SB3, OURS_LABEL)]
     plot_runs(dirs, out / "curves.png", title=f"Unlock, symbolic view, {FRAMES // 1000}k frames: LSTM-PPO and "
                                               "SB3-contrib RecurrentPPO at the same settings")
     lines = [
@@ -203,16 +234,19 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
         "",
         f"Unlock, symbolic view scaled by its true ranges, {ENVS} envs x {STEPS} steps, lr 2.5e-4, "
         f"{EPOCHS} epochs x {MINIBATCHES} minibatches, GAE 0.95, entropy 0.01, {FRAMES:,} frames per run. "
-        "Final return: mean over the episodes that ended in a run's last 20,480 frames.",
+        "Final return: mean over the episodes that ended in a run's last 20,480 frames. "
+        "`lstm_ppo+<variant>`: ours with SB3's choice in that respect ("
+        + "; ".join(f"{k}: `{' '.join(v)}`" for k, v in VARIANTS.items() if k != "sb3_all")
+        + "; sb3_all: all of them, SB3's network: `tests/agents/test_lstm_ppo_sb3.py`).",
         "",
         "| implementation | seeds | final return per seed | mean [95% bootstrap CI] |",
         "| --- | --- | --- | --- |",
     ]
-    for agent, by_seed in finals.items():
-        if by_seed:
-            mean, low, high = bootstrap_ci(list(by_seed.values()))
-            each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
-            lines.append(f"| {agent} | {len(by_seed)} | {each} | {mean:.3f} [{low:.3f}, {high:.3f}] |")
+    for label in labels:
+        by_seed = finals[label]
+        mean, low, high = bootstrap_ci(list(by_seed.values()))
+        each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
+        lines.append(f"| {label} | {len(by_seed)} | {each} | {mean:.3f} [{low:.3f}, {high:.3f}] |")
     lines += [
         "",
         "How early each learns: the area under the return curve (`analysis.return_auc`, the frame-weighted mean "
@@ -222,28 +256,33 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
         "| implementation | AUC per seed | mean AUC | frames to a return of 0.9, per seed |",
         "| --- | --- | --- | --- |",
     ]
-    for agent, by_seed in aucs.items():
-        if by_seed:
-            each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
-            when = ", ".join(f"s{s} {'never' if v is None else f'{v / 1000:.0f}k'}"
-                             for s, v in sorted(reach[agent].items()))
-            lines.append(f"| {agent} | {each} | {sum(by_seed.values()) / len(by_seed):.3f} | {when} |")
-    if finals["lstm_ppo"] and finals["sb3_recurrent_ppo"]:
-        rising = not all(plateaued(x) for x in rises.values())
-        c = compare(list(finals["lstm_ppo"].values()), list(finals["sb3_recurrent_ppo"].values()), rising=rising,
-                    frames=FRAMES)
-        power = f"; the test finds a difference of {c.detectable:.3f} 80% of the time at this spread" \
-            if c.detectable == c.detectable else ""
+    for label in labels:
+        by_seed = aucs[label]
+        each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
+        when = ", ".join(f"s{s} {'never' if v is None else f'{v / 1000:.0f}k'}"
+                         for s, v in sorted(reach[label].items()))
+        lines.append(f"| {label} | {each} | {sum(by_seed.values()) / len(by_seed):.3f} | {when} |")
+    pairs = [(OURS_LABEL, SB3)] + [(label, OURS_LABEL) for label in labels if label not in (SB3, OURS_LABEL)]
+    pairs = [(a, b) for a, b in pairs if a in finals and b in finals]
+    if pairs:
         lines += [
             "",
-            f"Ours against SB3's by the project's rule (`experiments.claims.compare`: an exact permutation test "
-            f"of the difference of means, alpha 0.05, margin 0.01, at least 5 seeds a side): **{c.verdict}** "
-            f"(difference {c.difference:+.3f}, p {c.p:.3f}{power}).",
+            "By the project's rule (`experiments.claims.compare`: an exact permutation test of the difference of "
+            "means, alpha 0.05, margin 0.01, at least 5 seeds a side), each row the first against the second; "
+            "detectable: the difference the test finds 80% of the time at this spread:",
+            "",
+            "| comparison | final return: verdict (difference, p, detectable) "
+            "| AUC: verdict (difference, p, detectable) |",
+            "| --- | --- | --- |",
         ]
-        area = compare(list(aucs["lstm_ppo"].values()), list(aucs["sb3_recurrent_ppo"].values()), frames=FRAMES)
-        power = f"; detectable 80% of the time: {area.detectable:.3f}" if area.detectable == area.detectable else ""
-        lines.append(f"The AUCs by the same rule: **{area.verdict}** (difference {area.difference:+.3f}, "
-                     f"p {area.p:.3f}{power}).")
+    for a, b in pairs:
+        rising = not (plateaued(rises[a]) and plateaued(rises[b]))
+        cells = []
+        for table, kwargs in ((finals, {"rising": rising}), (aucs, {})):
+            c = compare(list(table[a].values()), list(table[b].values()), frames=FRAMES, **kwargs)
+            power = f", {c.detectable:.3f}" if c.detectable == c.detectable else ""
+            cells.append(f"**{c.verdict}** ({c.difference:+.3f}, p {c.p:.3f}{power})")
+        lines.append(f"| {a} vs {b} | {cells[0]} | {cells[1]} |")
     lines += [
         "",
         "![curves](curves.png)",
@@ -252,6 +291,9 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
         "",
         "```",
         ".venv/bin/python bench/recurrent_ppo_side_by_side.py run --seeds 0 1 2 3 4 --jobs 2",
+        "# ours with SB3's choices, one respect at a time and all together",
+        f".venv/bin/python bench/recurrent_ppo_side_by_side.py run --which {' '.join(VARIANTS)} "
+        "--seeds 0 1 2 3 4 --jobs 2",
         ".venv/bin/python bench/recurrent_ppo_side_by_side.py report",
         "```",
     ]
@@ -266,7 +308,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("command", choices=["run", "report"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--which", nargs="+", default=["sb3", "ours"], choices=["sb3", "ours"])
+    parser.add_argument("--which", nargs="+", default=["sb3", "ours"], choices=["sb3", "ours", *VARIANTS],
+                        help="SB3's side, ours, or ours with SB3's choice in one respect (VARIANTS) or all")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads a run (default: 1 when --jobs > 1, else 2)")
