@@ -100,9 +100,10 @@ def train_ppo(cfg: dict) -> dict:
             t_update = time.perf_counter()
             collect_time = t_update - t_collect
             data = data.reshape(-1, data.shape[-1]).to(device)  # (envs, time), on the learner's device
-            # a collector that ran the whole operator (a critic with its own LSTM) recorded
-            # V(s_t); GAE recomputes it, and stacks root and next entries that must match
-            data = data.exclude("state_value")
+            if net.critic_in_collection:
+                # the collector ran the whole operator (a critic with its own LSTM) and recorded
+                # V(s_t); GAE recomputes it, and stacks root and next entries that must match
+                data = data.exclude("state_value")
             iteration += 1
             frames_done += data.numel()
             progress_frac = frames_done / cfg["total_frames"]
@@ -190,7 +191,7 @@ def advantage_norm(cfg: dict, net: ActorCritic) -> str:
         >>> advantage_norm({"advantage_norm": "auto"}, lstm), advantage_norm({"advantage_norm": "minibatch"}, lstm)
         ('batch', 'minibatch')
     """
-    mode = cfg.get("advantage_norm", "auto")
+    mode = cfg["advantage_norm"]
     if mode == "auto":
         return "batch" if net.sequence_minibatches else "minibatch"
     return mode
@@ -222,7 +223,7 @@ def _update(cfg, net: ActorCritic, data: TensorDictBase, advantage, loss_module,
     over_batch = advantage_norm(cfg, net) == "batch"
     for epoch in range(cfg["epochs"]):
         hooks.before_epoch(data)
-        if epoch == 0 or cfg.get("gae_per_epoch", True):
+        if epoch == 0 or cfg["gae_per_epoch"]:
             with torch.no_grad(), set_recurrent_mode(net.recurrent):
                 advantage(data)
             if over_batch:
