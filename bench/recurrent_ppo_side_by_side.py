@@ -23,8 +23,9 @@ mean over seeds, and the difference by the project's verdict rule.
 
 ``--which`` also takes :data:`VARIANTS`: ours with SB3's choice in one respect (an LSTM each
 for actor and critic, the flattened observation as the LSTM's input, SB3's heads, advantages
-normalised per minibatch, GAE once per batch, Adam's epsilon 1e-5) or in all of them
-(``sb3_all``, SB3's network: ``tests/agents/test_lstm_ppo_sb3.py``); ``report`` compares each
+normalised per minibatch, GAE once per batch, Adam's epsilon 1e-5, minibatches cut as
+contiguous spans of the rollout) or in all of them (``sb3_all``, SB3's network:
+``tests/agents/test_lstm_ppo_sb3.py``, and its minibatches); ``report`` compares each
 with ours at its defaults, by the same rule.
 """
 from __future__ import annotations
@@ -61,6 +62,7 @@ VARIANTS = {
     "sb3_adv_norm": ["advantage_norm=minibatch"],
     "sb3_gae_once": ["gae_per_epoch=false"],
     "sb3_adam_eps": ["adam_eps=1e-5"],
+    "sb3_minibatches": ["minibatch_cut=spans"],
 }
 VARIANTS["sb3_all"] = [o for v in VARIANTS.values() for o in v]
 SB3, OURS_LABEL = "sb3_recurrent_ppo", "lstm_ppo"

@@ -46,8 +46,17 @@ class _JLPMap(nn.Module):
 
 
 #: the ablations' rule: the belief trains in the policy, updated once per batch in one process
-validate = one_process_only("elsllm_train_input/elsllm_train_llm",
-                            "trains its belief in the policy and updates once per batch in one process")
+_one_process = one_process_only("elsllm_train_input/elsllm_train_llm",
+                                "trains its belief in the policy and updates once per batch in one process")
+
+
+def validate(cfg: dict) -> None:
+    """The ablations' rules: one process, and minibatches of whole env sequences (the
+    trained belief is recomputed over each env's tokens in order)."""
+    _one_process(cfg)
+    if cfg["minibatch_cut"] != "sequences":
+        raise ValueError("agent=elsllm_train_input/elsllm_train_llm recomputes its trained belief over whole env "
+                         f"sequences: minibatch_cut must be sequences, got {cfg['minibatch_cut']!r}")
 
 
 class TrainedBeliefHooks(PPOHooks):

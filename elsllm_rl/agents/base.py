@@ -17,7 +17,7 @@ LOOPS = ("ppo", "dqn")
 #: the config keys only the PPO loop reads
 PPO_KEYS = frozenset({"lr", "lr_anneal", "weight_decay", "gae_lambda", "clip_eps", "ent_coef", "ent_coef_final",
                       "vf_coef", "max_grad_norm", "epochs", "minibatches", "adam_eps", "advantage_norm",
-                      "gae_per_epoch"})
+                      "gae_per_epoch", "minibatch_cut"})
 #: the config keys only an agent that loads an LM reads
 LM_KEYS = frozenset({"lm", "beta", "helm_beta", "window", "lm_layer", "jlp_scale", "similarity", "kebse_seed",
                      "lm_dtype", "random_lm_seed", "train_input_hidden", "belief_start_cache"})

@@ -73,6 +73,7 @@ _CHOICES = {
     "settings": SETTINGS,
     "collector": ("local", "ray"),
     "advantage_norm": ("auto", "batch", "minibatch", "none"),
+    "minibatch_cut": ("sequences", "spans"),
     "heads": ("helm", "sb3"),
 }
 #: the extra loggers ``loggers=`` accepts (torchrl.record.loggers)

@@ -22,7 +22,7 @@ from elsllm_rl.run.metrics import mean_or_nan
 from elsllm_rl.training.collectors import make_collector, worker_failure
 from elsllm_rl.training.threads import default_threads
 
-__all__ = ["make_ppo_loss", "train_ppo"]
+__all__ = ["make_ppo_loss", "span_minibatches", "train_ppo"]
 
 logger = logging.getLogger(__name__)
 
@@ -207,6 +207,50 @@ def _normalized(advantage: torch.Tensor) -> torch.Tensor:
     return (advantage - advantage.mean()) / advantage.std().clamp_min(1e-8)
 
 
+def span_minibatches(data: TensorDictBase, minibatches: int) -> list[TensorDictBase]:
+    """SB3-contrib RecurrentPPO's minibatches: contiguous spans of the env-major batch.
+
+    The ``(envs, time)`` batch is flattened env after env, rolled by a random offset and cut
+    into ``minibatches`` contiguous spans (SB3's ``RecurrentRolloutBuffer.get``: envs in a fixed
+    order, a span holding the tail of one env's sequence and the head of the next). Each span
+    is returned as one ``(1, span)`` row whose ``is_init`` is also set where an env's sequence
+    begins, so the LSTM's recurrent pass splits there and starts each piece from the stored
+    state at its first step, as SB3 starts each padded sequence from its stored state. The
+    rows are copies: ``data``'s own ``is_init`` is left as it is.
+
+    Args:
+        data: the batch, shape ``(envs, time)``, with ``is_init`` of shape ``(envs, time, 1)``.
+        minibatches: how many spans (the batch's size must divide by it).
+
+    Returns:
+        ``minibatches`` tensordicts of shape ``(1, envs * time // minibatches)``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> data = TensorDict({"step": torch.arange(8).view(2, 4, 1),
+        ...                    "is_init": torch.zeros(2, 4, 1, dtype=torch.bool)}, [2, 4])
+        >>> spans = span_minibatches(data, 2)
+        >>> [tuple(s.shape) for s in spans]
+        [(1, 4), (1, 4)]
+        >>> sorted(torch.cat([s["step"].flatten() for s in spans]).tolist())
+        [0, 1, 2, 3, 4, 5, 6, 7]
+    """
+    envs, steps = data.shape
+    total = envs * steps
+    if total % minibatches:
+        raise ValueError(f"minibatch_cut=spans: the batch's {total} steps do not divide into {minibatches} "
+                         "minibatches")
+    flat = data.reshape(-1)
+    order = torch.arange(total).roll(-int(torch.randint(total, ())))
+    spans = []
+    for index in order.chunk(minibatches):
+        span = flat[index]
+        span.set("is_init", span.get("is_init") | (index % steps == 0).view(-1, 1))
+        spans.append(span.unsqueeze(0))
+    return spans
+
+
 def _update(cfg, net: ActorCritic, data: TensorDictBase, advantage, loss_module, optimizer, buffer) -> dict:
     """PPO epochs over one batch; returns the mean losses of the last epoch.
 
@@ -228,7 +272,9 @@ def _update(cfg, net: ActorCritic, data: TensorDictBase, advantage, loss_module,
                 advantage(data)
             if over_batch:
                 data.set("advantage", _normalized(data.get("advantage")))
-        if net.sequence_minibatches:
+        if net.sequence_minibatches and cfg["minibatch_cut"] == "spans":
+            batches = ((span, None) for span in span_minibatches(data, cfg["minibatches"]))
+        elif net.sequence_minibatches:
             # whole env sequences per minibatch: the LSTM (or the LM) sees its episodes in order
             perm = torch.randperm(data.shape[0]).chunk(cfg["minibatches"])
             batches = ((data[idx], idx) for idx in perm)

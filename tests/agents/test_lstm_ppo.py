@@ -51,6 +51,49 @@ def test_recurrent_mode_replays_what_collection_computed(skip, shared):
 
 
 @SHARED
+def test_span_minibatches_replay_what_collection_computed(shared):
+    """Minibatches cut as SB3-contrib cuts them (contiguous spans of the env-major batch, each
+    holding the tail of one env's sequence and the head of the next): the recurrent pass over
+    a span gives the collector's logits and values, because the span marks where each env's
+    sequence begins and the LSTM starts each piece from the state stored there."""
+    from elsllm_rl.training.ppo import span_minibatches
+
+    torch.manual_seed(1)
+    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16",
+                       f"lstm_shared={str(shared).lower()}"])
+    env = make_agent_env(cfg, 3, 0)
+    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
+    collector = Collector(env, net.value_policy, frames_per_batch=3 * 40, total_frames=3 * 80)
+    batches = iter(collector)
+    next(batches)  # the second batch: its sequences start from carried-over, non-zero states
+    data = next(batches)
+    collector.shutdown()
+    assert data["recurrent_state_h" + ("" if shared else "_actor")][:, 0].abs().sum() > 0
+    data.set("step", torch.arange(data.numel()).view(*data.shape, 1))
+    keys = ["observation", "is_init", "step", *_states(data)]
+    out_key = "lstm_out" if shared else "lstm_out_actor"
+    spans = [span for _ in range(3) for span in span_minibatches(data.select(*keys), 4)]  # three offsets
+    flat = data.reshape(-1)
+    crossing = 0
+    for span in spans:
+        index = span["step"].flatten()
+        # where one env's sequence gives way to the next's, and no episode starts there anyway
+        boundary = ((index % 40 == 0) & ~flat[index]["is_init"].squeeze(-1))[1:].any()
+        crossing += int(boundary)
+        with torch.no_grad(), set_recurrent_mode(True):
+            logits = net.actor(span.clone())["logits"][0]
+            values = net.critic(span.clone())["state_value"][0]
+            unmarked = span.clone()
+            unmarked.set("is_init", flat[index]["is_init"].unsqueeze(0))
+            carried = net.actor(unmarked)[out_key][0]
+        torch.testing.assert_close(logits, flat[index]["logits"], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(values, flat[index]["state_value"], atol=1e-5, rtol=1e-5)
+        if boundary:  # without the mark the LSTM would carry one env's state into the next
+            assert (carried - flat[index][out_key]).abs().max() > 1e-4
+    assert crossing >= 2, "the spans must cross from one env's sequence into the next"
+
+
+@SHARED
 def test_gae_bootstraps_from_the_values_the_collector_would_have_computed(shared):
     """GAE in recurrent mode: V(s_t) and V(s_{t+1}) over whole sequences, with episodes ending
     inside them, equal the critic's step-by-step values (the LSTM reset where an episode starts,

@@ -344,11 +344,13 @@ def test_adam_eps_reaches_the_optimiser_and_bad_values_are_named(tmp_path):
 
 
 @pytest.mark.parametrize("variant", [["lstm_shared=false"], ["lstm_shared=false", "num_workers=2"],
-                                     ["encoder=flat", "lstm_skip=false"]],
-                         ids=["actor_and_critic_lstms", "actor_and_critic_lstms_two_workers", "flat_input"])
+                                     ["encoder=flat", "lstm_skip=false"], ["minibatch_cut=spans"]],
+                         ids=["actor_and_critic_lstms", "actor_and_critic_lstms_two_workers", "flat_input",
+                              "span_minibatches"])
 def test_lstm_ppo_variants_train_and_resume(tmp_path, variant):
     """SB3-contrib RecurrentPPO's choices (issue 48): an LSTM each for actor and critic (the
-    workers then run the critic's LSTM too), the flattened observation as the LSTM's input."""
+    workers then run the critic's LSTM too), the flattened observation as the LSTM's input,
+    minibatches cut as contiguous spans of the rollout."""
     summary = train(_cfg(tmp_path, "agent=lstm_ppo", "total_frames=64", *variant))
     assert summary["frames"] == 64
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
@@ -362,3 +364,36 @@ def test_lstm_ppo_variants_train_and_resume(tmp_path, variant):
     resumed = train(load_config([*TINY, "agent=lstm_ppo", "total_frames=128", *variant,
                                  f"resume={tmp_path / 'run'}"]))
     assert resumed["frames"] == 128
+
+
+def test_span_minibatches_cut_the_env_major_batch_into_contiguous_spans():
+    """SB3-contrib's RecurrentRolloutBuffer: env after env, rolled by a random offset, cut into
+    equal contiguous spans; each span's ``is_init`` also marks where an env's sequence begins."""
+    from tensordict import TensorDict
+
+    from elsllm_rl.training.ppo import span_minibatches
+
+    is_init = torch.zeros(3, 8, 1, dtype=torch.bool)
+    is_init[1, 5] = True  # an episode start inside env 1's sequence
+    data = TensorDict({"step": torch.arange(24).view(3, 8, 1), "is_init": is_init.clone()}, [3, 8])
+    torch.manual_seed(0)
+    offsets = set()
+    for _ in range(6):
+        spans = span_minibatches(data, 4)
+        assert [tuple(s.shape) for s in spans] == [(1, 6)] * 4
+        steps = torch.cat([s["step"].flatten() for s in spans])
+        offsets.add(int(steps[0]))
+        torch.testing.assert_close(steps, torch.arange(24).roll(-int(steps[0])))  # contiguous, every step once
+        marked = torch.cat([s["is_init"].flatten() for s in spans])
+        torch.testing.assert_close(marked, (steps % 8 == 0) | (steps == 13))
+    assert len(offsets) > 1, "the offset is drawn afresh"
+    assert torch.equal(data["is_init"], is_init), "the batch's own is_init is left as it was"
+    with pytest.raises(ValueError, match="do not divide into 5 minibatches"):
+        span_minibatches(data, 5)
+
+
+def test_minibatch_cut_bad_values_are_named():
+    with pytest.raises(ValueError, match="minibatch_cut must be one of sequences, spans"):
+        load_config(["minibatch_cut=random"])
+    with pytest.raises(ValueError, match="minibatch_cut must be sequences"):
+        load_config(["agent=elsllm_train_input", "minibatch_cut=spans"])

@@ -32,6 +32,7 @@ weight_decay: 0.0        # AdamW
 adam_eps: 1.0e-8         # AdamW's epsilon (torch's default; SB3's PPO: 1e-5)
 advantage_norm: auto     # auto: per minibatch, or over the whole batch where minibatches are whole env sequences (LSTM-PPO, the ablations) | batch | minibatch | none
 gae_per_epoch: true      # recompute GAE with the current critic before every epoch (true) or once per batch (false, as SB3 and CleanRL do)
+minibatch_cut: sequences # LSTM-PPO, the ablations: minibatches of whole env sequences drawn at random (sequences) or contiguous spans of the env-major batch from a random offset (spans, SB3-contrib RecurrentPPO's; LSTM-PPO only)
 gamma: 0.99
 gae_lambda: 0.99
 clip_eps: 0.2
