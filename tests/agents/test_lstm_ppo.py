@@ -17,22 +17,34 @@ def _states(td) -> list[str]:
     return [k for k in td.keys() if isinstance(k, str) and k.startswith("recurrent_state")]
 
 
+def _tiny(*options: str):
+    """A 3-env RandomMaze batch env and a tiny LSTM-PPO for it."""
+    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16", *options])
+    env = make_agent_env(cfg, 3, 0)
+    return env, get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
+
+
+def _collect(env, policy, steps: int, batch: int = 1):
+    """The ``batch``-th batch of ``steps`` steps per env the collector gives."""
+    collector = Collector(env, policy, frames_per_batch=3 * steps, total_frames=3 * steps * batch)
+    batches = iter(collector)
+    for _ in range(batch):
+        data = next(batches)
+    collector.shutdown()
+    return data
+
+
 @SHARED
 @pytest.mark.parametrize("skip", [True, False])
 def test_recurrent_mode_replays_what_collection_computed(skip, shared):
     """Logits and values recomputed over whole sequences (is_init resets inside) equal the
     step-by-step ones the collector computed, for one LSTM or one each."""
-    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16",
-                       f"lstm_skip={str(skip).lower()}", f"lstm_shared={str(shared).lower()}"])
-    env = make_agent_env(cfg, 3, 0)
-    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
+    env, net = _tiny(f"lstm_skip={str(skip).lower()}", f"lstm_shared={str(shared).lower()}")
     first = next(m for m in net.operator.get_policy_head().modules() if isinstance(m, torch.nn.Linear))
     assert first.in_features == (32 + 16 if skip else 16)  # the actor's input width shows the skip
     lstms = [m for m in net.operator.modules() if isinstance(m, torch.nn.LSTM)]
     assert len(lstms) == (1 if shared else 2)
-    collector = Collector(env, net.policy, frames_per_batch=3 * 40, total_frames=3 * 40)
-    data = next(iter(collector))
-    collector.shutdown()
+    data = _collect(env, net.policy, 40)
     assert data["is_init"][:, 1:].any(), "needs episode starts inside the sequences"
     assert len(_states(data)) == (2 if shared else 4)
     # where an episode starts the stored state is the reset one (TorchRL's recurrent mode reads
@@ -59,15 +71,8 @@ def test_span_minibatches_replay_what_collection_computed(shared):
     from elsllm_rl.training.ppo import span_minibatches
 
     torch.manual_seed(1)
-    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16",
-                       f"lstm_shared={str(shared).lower()}"])
-    env = make_agent_env(cfg, 3, 0)
-    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
-    collector = Collector(env, net.value_policy, frames_per_batch=3 * 40, total_frames=3 * 80)
-    batches = iter(collector)
-    next(batches)  # the second batch: its sequences start from carried-over, non-zero states
-    data = next(batches)
-    collector.shutdown()
+    env, net = _tiny(f"lstm_shared={str(shared).lower()}")
+    data = _collect(env, net.value_policy, 40, batch=2)  # its sequences start from carried-over states
     assert data["recurrent_state_h" + ("" if shared else "_actor")][:, 0].abs().sum() > 0
     data.set("step", torch.arange(data.numel()).view(*data.shape, 1))
     keys = ["observation", "is_init", "step", *_states(data)]
@@ -101,13 +106,8 @@ def test_gae_bootstraps_from_the_values_the_collector_would_have_computed(shared
     from torchrl.objectives.value import GAE
 
     torch.manual_seed(0)
-    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "features=32", "lstm_hidden=16",
-                       f"lstm_shared={str(shared).lower()}"])
-    env = make_agent_env(cfg, 3, 0)
-    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
-    collector = Collector(env, net.value_policy, frames_per_batch=3 * 60, total_frames=3 * 60)
-    data = next(iter(collector))
-    collector.shutdown()
+    env, net = _tiny(f"lstm_shared={str(shared).lower()}")
+    data = _collect(env, net.value_policy, 60)
     done = data["next", "done"].squeeze(-1)
     assert done[:, :-1].sum() > 3, "needs episodes ending inside the sequences"
     step_values = data["state_value"].clone()
@@ -129,13 +129,8 @@ def test_gae_bootstraps_a_truncated_episode_from_its_final_observation_and_lstm_
     from torchrl.objectives.value import GAE
 
     torch.manual_seed(0)
-    cfg = load_config(["agent=lstm_ppo", "env=RandomMaze", "env_options={max_steps: 7, illegal_move: stay}",
-                       "features=32", "lstm_hidden=16", f"lstm_shared={str(shared).lower()}"])
-    env = make_agent_env(cfg, 3, 0)
-    net = get_agent("lstm_ppo").build(env, SimpleNamespace(**cfg))
-    collector = Collector(env, net.value_policy, frames_per_batch=3 * 40, total_frames=3 * 40)
-    data = next(iter(collector))
-    collector.shutdown()
+    env, net = _tiny("env_options={max_steps: 7, illegal_move: stay}", f"lstm_shared={str(shared).lower()}")
+    data = _collect(env, net.value_policy, 40)
     truncated = data["next", "truncated"].squeeze(-1) & ~data["next", "terminated"].squeeze(-1)
     assert truncated.sum() >= 5, "needs truncations inside the sequences"
     advantage = GAE(gamma=0.99, lmbda=0.95, value_network=net.critic, average_gae=False, deactivate_vmap=True)
