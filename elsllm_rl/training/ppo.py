@@ -251,6 +251,20 @@ def span_minibatches(data: TensorDictBase, minibatches: int) -> list[TensorDictB
     return spans
 
 
+def _minibatches(cfg, net: ActorCritic, data: TensorDictBase, buffer):
+    """One epoch's ``(minibatch, env rows)`` pairs: single steps drawn without replacement, or,
+    where the agent needs sequences, whole env sequences (rows ``index``) or SB3's spans
+    (:func:`span_minibatches`; no rows: ``None``)."""
+    if not net.sequence_minibatches:
+        buffer.empty()
+        buffer.extend(data.reshape(-1))
+        return ((b, None) for b in buffer)
+    if cfg["minibatch_cut"] == "spans":
+        return ((span, None) for span in span_minibatches(data, cfg["minibatches"]))
+    # whole env sequences per minibatch: the LSTM (or the LM) sees its episodes in order
+    return ((data[idx], idx) for idx in torch.randperm(data.shape[0]).chunk(cfg["minibatches"]))
+
+
 def _update(cfg, net: ActorCritic, data: TensorDictBase, advantage, loss_module, optimizer, buffer) -> dict:
     """PPO epochs over one batch; returns the mean losses of the last epoch.
 
@@ -272,18 +286,8 @@ def _update(cfg, net: ActorCritic, data: TensorDictBase, advantage, loss_module,
                 advantage(data)
             if over_batch:
                 data.set("advantage", _normalized(data.get("advantage")))
-        if net.sequence_minibatches and cfg["minibatch_cut"] == "spans":
-            batches = ((span, None) for span in span_minibatches(data, cfg["minibatches"]))
-        elif net.sequence_minibatches:
-            # whole env sequences per minibatch: the LSTM (or the LM) sees its episodes in order
-            perm = torch.randperm(data.shape[0]).chunk(cfg["minibatches"])
-            batches = ((data[idx], idx) for idx in perm)
-        else:
-            buffer.empty()
-            buffer.extend(data.reshape(-1))
-            batches = ((b, None) for b in buffer)
         last_epoch = epoch == cfg["epochs"] - 1
-        for batch, idx in batches:
+        for batch, idx in _minibatches(cfg, net, data, buffer):
             batch = hooks.before_minibatch(batch, idx)
             with set_recurrent_mode(net.recurrent):
                 out = loss_module(net.trunk(batch))  # the features, with gradients into the trunk
