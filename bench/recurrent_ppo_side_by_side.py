@@ -5,6 +5,9 @@ settings, frames and seeds; one curve PNG and a table of final returns (issue 48
     .venv/bin/python bench/recurrent_ppo_side_by_side.py run --seeds 0 1 2 3 4 --jobs 2
     .venv/bin/python bench/recurrent_ppo_side_by_side.py run --which sb3_all sb3_lstms --seeds 0 1 2 3 4
     .venv/bin/python bench/recurrent_ppo_side_by_side.py report
+    # the same runs carried on to 750k frames (each resumes from its last checkpoint), reported apart
+    .venv/bin/python bench/recurrent_ppo_side_by_side.py run --frames 750000 --seeds 0 1 2 3 4 --jobs 2
+    .venv/bin/python bench/recurrent_ppo_side_by_side.py report --frames 750000
 
 The setting: MiniGrid-Unlock, the 7x7 symbolic view scaled to [0, 1] by its true ranges
 (object / 10, colour / 5, state / 2: both sides see the same numbers), 32 envs x 64 steps,
@@ -19,7 +22,10 @@ of the last 20,480 frames; ours: a run of recipes/train.py). Both sides checkpoi
 ``run`` again on the same --root goes on from where each run stopped (SB3's side every 25 rollouts;
 see :func:`run_sb3`). ``report`` copies them under
 docs/results/lstm_ppo_vs_sb3/, draws curves.png and writes README.md with the final returns,
-mean over seeds, and the difference by the project's verdict rule.
+mean over seeds, and the difference by the project's verdict rule. ``--frames`` (default
+600,000) carries runs on past the budget they ran at (both sides resume, and their settings
+have no schedule that depends on the budget: constant lr and entropy) and reports them under
+docs/results/lstm_ppo_vs_sb3/<frames/1000>k/, for a curve that was still rising at 600k.
 
 ``--which`` also takes :data:`VARIANTS`: ours with SB3's choice in one respect (an LSTM each
 for actor and critic, the flattened observation as the LSTM's input, SB3's heads, advantages
@@ -50,7 +56,7 @@ SETTINGS = dict(learning_rate=2.5e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.
 OURS = ["agent=lstm_ppo", "env=Unlock", "env_options={obs_mode: symbolic}", f"num_envs={ENVS}",
         f"rollout_len={STEPS}", f"epochs={EPOCHS}", f"minibatches={MINIBATCHES}", "lr=2.5e-4", "gamma=0.99",
         "gae_lambda=0.95", "clip_eps=0.2", "ent_coef=0.01", "vf_coef=0.5", "max_grad_norm=0.5",
-        f"total_frames={FRAMES}", "progress=false"]
+        "progress=false"]
 
 #: ours with one of SB3-contrib RecurrentPPO's choices at a time, then with all of them
 #: (issue 48's walk through what differs; docs/training.md describes each option).
@@ -97,14 +103,15 @@ def make_sb3_env(seed: int):
     return env
 
 
-def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
+def run_sb3(seed: int, run_dir: pathlib.Path, threads: int, frames: int = FRAMES) -> None:
     """SB3-contrib's RecurrentPPO on Unlock; metrics.csv and summary.json in our layout.
 
     Every ``SB3_CHECKPOINT_EVERY`` rollouts, before collecting the next one, it saves the model
     (weights, optimiser, timestep count) with SB3's own ``save`` and our episode log beside it;
     started again on the same run directory, it resumes from there. A resumed run starts its envs
     from fresh episodes and its LSTM states from zero at the resume frame (SB3 does not save them),
-    so it is not bit-identical to an uninterrupted one: one extra episode boundary per env.
+    so it is not bit-identical to an uninterrupted one: one extra episode boundary per env. It also
+    saves at the end, so that a run carried on to a larger ``frames`` goes on from its last frame.
     """
     import torch
     from sb3_contrib import RecurrentPPO
@@ -142,14 +149,20 @@ def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
             super().__init__()
             self.returns, self.lengths, self.t0, self.iteration = [], [], time.perf_counter(), iteration
 
+        def save(self) -> None:
+            tmp = run_dir / "sb3_checkpoint.tmp.zip"
+            self.model.save(tmp)
+            write_json(log_path.with_suffix(".tmp"), {"iteration": self.iteration, "episodes": log.state_dict()})
+            tmp.replace(model_path)
+            log_path.with_suffix(".tmp").replace(log_path)
+
         def _on_rollout_start(self) -> None:
             # the weights have just been updated on the last rollout: a consistent point to save
             if self.iteration and self.iteration % SB3_CHECKPOINT_EVERY == 0:
-                tmp = run_dir / "sb3_checkpoint.tmp.zip"
-                self.model.save(tmp)
-                write_json(log_path.with_suffix(".tmp"), {"iteration": self.iteration, "episodes": log.state_dict()})
-                tmp.replace(model_path)
-                log_path.with_suffix(".tmp").replace(log_path)
+                self.save()
+
+        def _on_training_end(self) -> None:
+            self.save()
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -173,7 +186,7 @@ def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
                           "time_collect": now - self.t0, "time_update": 0.0})
             self.returns, self.lengths, self.t0 = [], [], now
 
-    model.learn(total_timesteps=FRAMES - model.num_timesteps, callback=Record(), reset_num_timesteps=not resume)
+    model.learn(total_timesteps=frames - model.num_timesteps, callback=Record(), reset_num_timesteps=not resume)
     writer.close()
     config = {"agent": "sb3_recurrent_ppo", "env": "Unlock", "seed": seed, "peer": "sb3-contrib 2.9.2",
               "policy": "MlpLstmPolicy", "n_envs": ENVS, "n_steps": STEPS, "n_epochs": EPOCHS,
@@ -184,29 +197,35 @@ def run_sb3(seed: int, run_dir: pathlib.Path, threads: int) -> None:
                                           **log.final(int(model.num_timesteps), 20480), "run_dir": str(run_dir)})
 
 
-def _job(kind: str, seed: int, root: pathlib.Path, threads: int) -> int:
+def _job(kind: str, seed: int, root: pathlib.Path, threads: int, frames: int = FRAMES) -> int:
     run_dir = root / f"{run_label(kind)}_Unlock_s{seed}"
     summary = run_dir / "summary.json"
-    if summary.is_file() and json.loads(summary.read_text())["frames"] >= FRAMES:
+    if summary.is_file() and json.loads(summary.read_text())["frames"] >= frames:
         print(f"done already: {run_dir}", flush=True)
         return 0
     if kind == "sb3":
-        cmd = [sys.executable, __file__, "one-sb3", str(seed), str(run_dir), str(threads)]
+        cmd = [sys.executable, __file__, "one-sb3", str(seed), str(run_dir), str(threads), str(frames)]
     else:
         where = f"resume={run_dir}" if (run_dir / "checkpoint.pt").is_file() else f"run_dir={run_dir}"
-        cmd = [sys.executable, "-m", "elsllm_rl.training", *OURS, *VARIANTS.get(kind, []), f"seed={seed}",
-               f"threads={threads}", where]
+        cmd = [sys.executable, "-m", "elsllm_rl.training", *OURS, f"total_frames={frames}", *VARIANTS.get(kind, []),
+               f"seed={seed}", f"threads={threads}", where]
     return run_logged(cmd, run_dir, ROOT)
 
 
-def report(root: pathlib.Path, out: pathlib.Path) -> None:
+def _at(summary: pathlib.Path, frames: int) -> bool:
+    """Whether a run ended at this budget: its last rollout reached ``frames`` (not a run carried further)."""
+    done = json.loads(summary.read_text())["frames"]
+    return frames <= done < frames + ENVS * STEPS
+
+
+def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
     from elsllm_rl.analysis import bootstrap_ci, frames_to_return, late_rise, return_auc
     from elsllm_rl.experiments.claims import compare, plateaued
     from elsllm_rl.run import plot_runs, read_metrics
 
     out.mkdir(parents=True, exist_ok=True)
     for run_dir in sorted(root.glob("*_Unlock_s*")):
-        if run_dir.is_dir() and (run_dir / "summary.json").is_file():
+        if run_dir.is_dir() and (run_dir / "summary.json").is_file() and _at(run_dir / "summary.json", frames):
             dest = out / run_dir.name
             dest.mkdir(exist_ok=True)
             for name in ("metrics.csv", "summary.json", "config.json"):
@@ -218,24 +237,24 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
     rises: dict[str, list[float]] = {}
     for path in sorted(out.glob("*/summary.json")):
         s = json.loads(path.read_text())
-        if s["frames"] >= FRAMES:
+        if _at(path, frames):
             label = path.parent.name.rsplit("_Unlock_s", 1)[0]
             metrics = read_metrics(path.parent)
             finals.setdefault(label, {})[int(s["seed"])] = s["final_return"]
-            aucs.setdefault(label, {})[int(s["seed"])] = return_auc(metrics, FRAMES)
+            aucs.setdefault(label, {})[int(s["seed"])] = return_auc(metrics, frames)
             reach.setdefault(label, {})[int(s["seed"])] = frames_to_return(metrics, 0.9)
             rises.setdefault(label, []).append(late_rise(metrics))
     order = [SB3, OURS_LABEL, *(run_label(v) for v in VARIANTS)]
     labels = [k for k in order if k in finals]
     dirs = [p.parent for p in sorted(out.glob("*/summary.json"))
             if p.parent.name.rsplit("_Unlock_s", 1)[0] in (SB3, OURS_LABEL)]
-    plot_runs(dirs, out / "curves.png", title=f"Unlock, symbolic view, {FRAMES // 1000}k frames: LSTM-PPO and "
+    plot_runs(dirs, out / "curves.png", title=f"Unlock, symbolic view, {frames // 1000}k frames: LSTM-PPO and "
                                               "SB3-contrib RecurrentPPO at the same settings")
     lines = [
         "# LSTM-PPO beside SB3-contrib's RecurrentPPO (issue 48)",
         "",
         f"Unlock, symbolic view scaled by its true ranges, {ENVS} envs x {STEPS} steps, lr 2.5e-4, "
-        f"{EPOCHS} epochs x {MINIBATCHES} minibatches, GAE 0.95, entropy 0.01, {FRAMES:,} frames per run. "
+        f"{EPOCHS} epochs x {MINIBATCHES} minibatches, GAE 0.95, entropy 0.01, {frames:,} frames per run. "
         "Final return: mean over the episodes that ended in a run's last 20,480 frames. "
         "`lstm_ppo+<variant>`: ours with SB3's choice in that respect ("
         + "; ".join(f"{k}: `{' '.join(v)}`" for k, v in VARIANTS.items() if k != "sb3_all")
@@ -281,7 +300,7 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
         rising = not (plateaued(rises[a]) and plateaued(rises[b]))
         cells = []
         for table, kwargs in ((finals, {"rising": rising}), (aucs, {})):
-            c = compare(list(table[a].values()), list(table[b].values()), frames=FRAMES, **kwargs)
+            c = compare(list(table[a].values()), list(table[b].values()), frames=frames, **kwargs)
             power = f", {c.detectable:.3f}" if c.detectable == c.detectable else ""
             cells.append(f"**{c.verdict}** ({c.difference:+.3f}, p {c.p:.3f}{power})")
         lines.append(f"| {a} vs {b} | {cells[0]} | {cells[1]} |")
@@ -296,7 +315,11 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
         "# ours with SB3's choices, one respect at a time and all together",
         f".venv/bin/python bench/recurrent_ppo_side_by_side.py run --which {' '.join(VARIANTS)} "
         "--seeds 0 1 2 3 4 --jobs 2",
-        ".venv/bin/python bench/recurrent_ppo_side_by_side.py report",
+        *([f"# the same runs carried on to {frames:,} frames",
+           f".venv/bin/python bench/recurrent_ppo_side_by_side.py run --frames {frames} --seeds 0 1 2 3 4 --jobs 2"]
+          if frames != FRAMES else []),
+        ".venv/bin/python bench/recurrent_ppo_side_by_side.py report"
+        + (f" --frames {frames}" if frames != FRAMES else ""),
         "```",
     ]
     (out / "README.md").write_text("\n".join(lines) + "\n")
@@ -305,7 +328,7 @@ def report(root: pathlib.Path, out: pathlib.Path) -> None:
 
 def main(argv: list[str]) -> int:
     if argv[:1] == ["one-sb3"]:
-        run_sb3(int(argv[1]), pathlib.Path(argv[2]), int(argv[3]))
+        run_sb3(int(argv[1]), pathlib.Path(argv[2]), int(argv[3]), int(argv[4]))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("command", choices=["run", "report"])
@@ -316,15 +339,21 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads a run (default: 1 when --jobs > 1, else 2)")
     parser.add_argument("--root", type=pathlib.Path, default=ROOT / "runs" / "lstm_ppo_vs_sb3")
-    parser.add_argument("--out", type=pathlib.Path, default=OUT)
+    parser.add_argument("--frames", type=int, default=FRAMES,
+                        help="frames a run (default 600,000); more carries finished runs on from their checkpoints")
+    parser.add_argument("--out", type=pathlib.Path, default=None,
+                        help="where report writes (default docs/results/lstm_ppo_vs_sb3/, <frames/1000>k/ under it "
+                             "for another --frames)")
     args = parser.parse_args(argv)
+    if args.frames < ENVS * STEPS:
+        parser.error(f"--frames must be at least one rollout ({ENVS * STEPS} frames), got {args.frames}")
     if args.command == "report":
-        report(args.root, args.out)
+        report(args.root, args.out or (OUT if args.frames == FRAMES else OUT / f"{args.frames // 1000}k"), args.frames)
         return 0
     threads = args.threads or (1 if args.jobs > 1 else 2)
     jobs = [(kind, seed) for seed in args.seeds for kind in args.which]
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-        codes = list(pool.map(lambda j: _job(j[0], j[1], args.root, threads), jobs))
+        codes = list(pool.map(lambda j: _job(j[0], j[1], args.root, threads, args.frames), jobs))
     return max(codes, default=0)
 
 
