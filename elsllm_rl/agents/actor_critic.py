@@ -1,7 +1,7 @@
 """The actor-critic every PPO agent trains: the feature trunk, the actor and critic heads."""
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import torch
@@ -21,6 +21,7 @@ __all__ = [
     "actor_head",
     "build_actor_critic",
     "critic_head",
+    "fit_policy_state",
     "observation_bounds",
 ]
 
@@ -167,9 +168,53 @@ class ActorCritic:
         return {"policy": self.operator.state_dict(), "trained_belief": self.hooks.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
-        self.operator.load_state_dict(state["policy"])
+        self.operator.load_state_dict(fit_policy_state(state["policy"], self.operator.state_dict().keys()))
         # "memory": the key of checkpoints written before the trained belief had its own name
         self.hooks.load_state_dict(state.get("trained_belief", state.get("memory")))
+
+
+#: where LSTM-PPO's trunk with the skip connection (encoder, LSTM, concat) kept its encoder and
+#: LSTM in checkpoints written before ``lstm_shared`` (a287d06): one sequence deeper than now
+_NESTED_TRUNK, _FLAT_TRUNK = "module.0.module.0.module.", "module.0.module."
+
+
+def fit_policy_state(state: dict, expected: Iterable[str]) -> dict:
+    """A checkpoint's policy weights under the names of the network that loads them.
+
+    A checkpoint whose names are the network's comes back as it is. One written before the
+    ``lstm_shared`` option (a287d06) by LSTM-PPO with its skip connection (the default) nested
+    the encoder and the LSTM one sequence deeper (``module.0.module.0.module.<i>.`` where the
+    network now has ``module.0.module.<i>.``): the same weights in the same order, so it is
+    renamed and the run resumes (the optimizer's state follows the parameters' order, which is
+    unchanged). Anything else that does not fit is a ``ValueError`` naming the differing keys.
+
+    Args:
+        state: the checkpoint's ``"policy"`` entry, an ``ActorValueOperator`` state dict.
+        expected: the loading network's state-dict keys.
+
+    Examples:
+        >>> import torch
+        >>> old = {"module.0.module.0.module.0.module.encoder.w": torch.zeros(1),
+        ...        "module.0.module.0.module.1.lstm.w": torch.ones(1)}
+        >>> sorted(fit_policy_state(old, ["module.0.module.0.module.encoder.w", "module.0.module.1.lstm.w"]))
+        ['module.0.module.0.module.encoder.w', 'module.0.module.1.lstm.w']
+        >>> fit_policy_state(old, ["module.1.w"])
+        Traceback (most recent call last):
+        ...
+        ValueError: the checkpoint's policy does not fit this network ...
+    """
+    expected = set(expected)
+    if set(state) == expected:
+        return state
+    renamed = {_FLAT_TRUNK + k[len(_NESTED_TRUNK):] if k.startswith(_NESTED_TRUNK) else k: v for k, v in state.items()}
+    if set(renamed) == expected and len(renamed) == len(state):
+        return renamed
+    missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)
+    raise ValueError(
+        f"the checkpoint's policy does not fit this network ({len(missing)} keys missing, e.g. {missing[:3]}; "
+        f"{len(unexpected)} unexpected, e.g. {unexpected[:3]}): it was written by another agent or network "
+        "layout (agent, encoder, heads, lstm_shared, lstm_skip, features) than its config now builds"
+    )
 
 
 def build_actor_critic(

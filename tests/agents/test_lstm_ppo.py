@@ -147,3 +147,23 @@ def test_gae_bootstraps_a_truncated_episode_from_its_final_observation_and_lstm_
         from_reset = net.critic(reset)["state_value"]
     assert (from_reset - expected).abs().max() > 1e-4, "the check must tell the episode's state from a reset one"
     torch.testing.assert_close(replay["next", "state_value"][truncated], expected, atol=1e-5, rtol=1e-5)
+
+
+def test_a_checkpoint_from_before_lstm_shared_loads_under_the_current_names():
+    """Before ``lstm_shared`` (a287d06) the default trunk (encoder, LSTM, skip) nested the encoder
+    and the LSTM one sequence deeper; such a checkpoint loads with its own weights, and a policy of
+    another layout is an error that says so, not torch's list of keys."""
+    _, net = _tiny()
+    state = net.state_dict()
+    flat = "module.0.module."
+    old = {("module.0.module.0.module." + k[len(flat):] if k.startswith(flat) else k): v
+           for k, v in state["policy"].items()}
+    assert set(old) != set(state["policy"]) and any(k.startswith("module.0.module.0.module.1.lstm") for k in old)
+    torch.manual_seed(123)
+    _, fresh = _tiny()
+    fresh.load_state_dict({**state, "policy": old})
+    for (name, a), b in zip(net.operator.named_parameters(), fresh.operator.parameters(), strict=True):
+        assert torch.equal(a, b), name
+    _, two = _tiny("lstm_shared=false")
+    with pytest.raises(ValueError, match="does not fit this network"):
+        fresh.load_state_dict(two.state_dict())
