@@ -213,9 +213,13 @@ def _job(kind: str, seed: int, root: pathlib.Path, threads: int, frames: int = F
 
 
 def _at(summary: pathlib.Path, frames: int) -> bool:
-    """Whether a run ended at this budget: its last rollout reached ``frames`` (not a run carried further)."""
+    """Whether a run ended at this budget: its last rollout reached ``frames``, and its metrics end
+    there too (not a run carried further, nor one being carried further now, whose summary is
+    the last budget's)."""
+    from elsllm_rl.run import read_metrics
+
     done = json.loads(summary.read_text())["frames"]
-    return frames <= done < frames + ENVS * STEPS
+    return frames <= done < frames + ENVS * STEPS and int(read_metrics(summary.parent)["frames"][-1]) == done
 
 
 def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
