@@ -238,7 +238,7 @@ def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
     finals: dict[str, dict[int, float]] = {}
     aucs: dict[str, dict[int, float]] = {}
     reach: dict[str, dict[int, float | None]] = {}
-    rises: dict[str, list[float]] = {}
+    rises: dict[str, dict[int, float]] = {}
     for path in sorted(out.glob("*/summary.json")):
         s = json.loads(path.read_text())
         if _at(path, frames):
@@ -247,7 +247,7 @@ def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
             finals.setdefault(label, {})[int(s["seed"])] = s["final_return"]
             aucs.setdefault(label, {})[int(s["seed"])] = return_auc(metrics, frames)
             reach.setdefault(label, {})[int(s["seed"])] = frames_to_return(metrics, 0.9)
-            rises.setdefault(label, []).append(late_rise(metrics))
+            rises.setdefault(label, {})[int(s["seed"])] = late_rise(metrics)
     order = [SB3, OURS_LABEL, *(run_label(v) for v in VARIANTS)]
     labels = [k for k in order if k in finals]
     dirs = [p.parent for p in sorted(out.glob("*/summary.json"))
@@ -287,6 +287,20 @@ def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
         when = ", ".join(f"s{s} {'never' if v is None else f'{v / 1000:.0f}k'}"
                          for s, v in sorted(reach[label].items()))
         lines.append(f"| {label} | {each} | {sum(by_seed.values()) / len(by_seed):.3f} | {when} |")
+    lines += [
+        "",
+        "Still rising at the end? Each seed's mean return over the last 20% of its frames minus over the 20% "
+        "before (`analysis.late_rise`); a cell has plateaued when their mean is at most the 0.01 margin or within "
+        "twice its standard error of zero (`claims.plateaued`), and only then is a final-return verdict drawn.",
+        "",
+        "| implementation | late rise per seed | mean | plateaued |",
+        "| --- | --- | --- | --- |",
+    ]
+    for label in labels:
+        by_seed = rises[label]
+        each = ", ".join(f"s{s} {v:+.3f}" for s, v in sorted(by_seed.items()))
+        mean = sum(by_seed.values()) / len(by_seed)
+        lines.append(f"| {label} | {each} | {mean:+.3f} | {'yes' if plateaued(list(by_seed.values())) else 'no'} |")
     pairs = [(OURS_LABEL, SB3)] + [(label, OURS_LABEL) for label in labels if label not in (SB3, OURS_LABEL)]
     pairs = [(a, b) for a, b in pairs if a in finals and b in finals]
     if pairs:
@@ -301,7 +315,7 @@ def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
             "| --- | --- | --- |",
         ]
     for a, b in pairs:
-        rising = not (plateaued(rises[a]) and plateaued(rises[b]))
+        rising = not (plateaued(list(rises[a].values())) and plateaued(list(rises[b].values())))
         cells = []
         for table, kwargs in ((finals, {"rising": rising}), (aucs, {})):
             c = compare(list(table[a].values()), list(table[b].values()), frames=frames, **kwargs)
