@@ -41,6 +41,7 @@ import concurrent.futures
 import json
 import pathlib
 import shutil
+import statistics
 import sys
 import time
 
@@ -222,6 +223,17 @@ def _at(summary: pathlib.Path, frames: int) -> bool:
     return frames <= done < frames + ENVS * STEPS and int(read_metrics(summary.parent)["frames"][-1]) == done
 
 
+def _seeds(by_seed: dict[int, float], fmt: str = ".3f") -> str:
+    """``s0 0.960, s1 0.959``: one value a seed, in seed order."""
+    return ", ".join(f"s{s} {v:{fmt}}" for s, v in sorted(by_seed.items()))
+
+
+def _table(intro: str, header: list[str], rows: list[list[str]]) -> list[str]:
+    """A paragraph and the markdown table under it, as README lines."""
+    return ["", intro, "", "| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |",
+            *("| " + " | ".join(row) + " |" for row in rows)]
+
+
 def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
     from elsllm_rl.analysis import bootstrap_ci, frames_to_return, late_rise, return_auc
     from elsllm_rl.experiments.claims import compare, plateaued
@@ -268,39 +280,24 @@ def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
         "| --- | --- | --- | --- |",
     ]
     for label in labels:
-        by_seed = finals[label]
-        mean, low, high = bootstrap_ci(list(by_seed.values()))
-        each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
-        lines.append(f"| {label} | {len(by_seed)} | {each} | {mean:.3f} [{low:.3f}, {high:.3f}] |")
-    lines += [
-        "",
+        mean, low, high = bootstrap_ci(list(finals[label].values()))
+        ci = f"{mean:.3f} [{low:.3f}, {high:.3f}]"
+        lines.append(f"| {label} | {len(finals[label])} | {_seeds(finals[label])} | {ci} |")
+    lines += _table(
         "How early each learns: the area under the return curve (`analysis.return_auc`, the frame-weighted mean "
         "return over the run: 1 would be solved from the first frame) and the first frame count at which the "
         "trailing 20,480-frame mean return reaches 0.9 (`analysis.frames_to_return`; never: not within the run).",
-        "",
-        "| implementation | AUC per seed | mean AUC | frames to a return of 0.9, per seed |",
-        "| --- | --- | --- | --- |",
-    ]
-    for label in labels:
-        by_seed = aucs[label]
-        each = ", ".join(f"s{s} {v:.3f}" for s, v in sorted(by_seed.items()))
-        when = ", ".join(f"s{s} {'never' if v is None else f'{v / 1000:.0f}k'}"
-                         for s, v in sorted(reach[label].items()))
-        lines.append(f"| {label} | {each} | {sum(by_seed.values()) / len(by_seed):.3f} | {when} |")
-    lines += [
-        "",
+        ["implementation", "AUC per seed", "mean AUC", "frames to a return of 0.9, per seed"],
+        [[label, _seeds(aucs[label]), f"{statistics.mean(aucs[label].values()):.3f}",
+          ", ".join(f"s{s} {'never' if v is None else f'{v / 1000:.0f}k'}" for s, v in sorted(reach[label].items()))]
+         for label in labels])
+    lines += _table(
         "Still rising at the end? Each seed's mean return over the last 20% of its frames minus over the 20% "
         "before (`analysis.late_rise`); a cell has plateaued when their mean is at most the 0.01 margin or within "
         "twice its standard error of zero (`claims.plateaued`), and only then is a final-return verdict drawn.",
-        "",
-        "| implementation | late rise per seed | mean | plateaued |",
-        "| --- | --- | --- | --- |",
-    ]
-    for label in labels:
-        by_seed = rises[label]
-        each = ", ".join(f"s{s} {v:+.3f}" for s, v in sorted(by_seed.items()))
-        mean = sum(by_seed.values()) / len(by_seed)
-        lines.append(f"| {label} | {each} | {mean:+.3f} | {'yes' if plateaued(list(by_seed.values())) else 'no'} |")
+        ["implementation", "late rise per seed", "mean", "plateaued"],
+        [[label, _seeds(rises[label], "+.3f"), f"{statistics.mean(rises[label].values()):+.3f}",
+          "yes" if plateaued(list(rises[label].values())) else "no"] for label in labels])
     pairs = [(OURS_LABEL, SB3)] + [(label, OURS_LABEL) for label in labels if label not in (SB3, OURS_LABEL)]
     pairs = [(a, b) for a, b in pairs if a in finals and b in finals]
     if pairs:
