@@ -53,23 +53,37 @@ def stratified_bootstrap_ci(
     tasks = _stack_tasks(scores)
     rng = np.random.default_rng(seed)
     value = statistic(np.concatenate(tasks))
-    samples = np.empty(resamples)
-    for i in range(resamples):
-        samples[i] = statistic(np.concatenate([t[rng.integers(0, t.size, t.size)] for t in tasks]))
+    rows = np.stack([np.concatenate(draw) for draw in _draws(tasks, resamples, rng)])
+    samples = _iqm_rows(rows) if statistic is iqm else np.array([statistic(r) for r in rows])
     alpha = (1 - confidence) / 2
     low, high = np.quantile(samples, [alpha, 1 - alpha])
     return float(value), float(low), float(high)
 
 
-def _poi(x: list[np.ndarray], y: list[np.ndarray], margin: float = 0.0) -> float:
+def _draws(tasks: list[np.ndarray], resamples: int, rng: np.random.Generator) -> list[list[np.ndarray]]:
+    """``resamples`` stratified bootstrap draws, each the runs of every task resampled with
+    replacement (drawn resample by resample, task by task: one seed gives one stream)."""
+    return [[t[rng.integers(0, t.size, t.size)] for t in tasks] for _ in range(resamples)]
+
+
+def _iqm_rows(rows: np.ndarray) -> np.ndarray:
+    """:func:`iqm` of each row of a ``(resamples, runs)`` matrix at once."""
+    x = np.sort(rows, axis=1)
+    cut = int(0.25 * x.shape[1])
+    return x[:, cut : x.shape[1] - cut].mean(axis=1)
+
+
+def _poi(x: list[np.ndarray], y: list[np.ndarray], margin: float = 0.0) -> np.ndarray:
     """Mean over tasks of P(X > Y) + P(X ~ Y) / 2 for a run of X and a run of Y of a task,
-    ``X ~ Y`` when they differ by at most ``margin`` (exactly equal at ``margin=0``)."""
+    ``X ~ Y`` when they differ by at most ``margin`` (exactly equal at ``margin=0``). Each
+    task's runs are ``(runs,)`` or, for many resamples at once, ``(resamples, runs)``."""
     per_task = []
     for a, b in zip(x, y, strict=True):
-        d = a[:, None] - b[None, :]
+        d = a[..., :, None] - b[..., None, :]
         ties = np.abs(d) <= margin if margin > 0 else d == 0
-        per_task.append((d > 0)[~ties].sum() / d.size + 0.5 * ties.mean())
-    return float(np.mean(per_task))
+        per_task.append(((d > 0) & ~ties).sum(axis=(-2, -1)) / (d.shape[-1] * d.shape[-2])
+                        + 0.5 * ties.mean(axis=(-2, -1)))
+    return np.mean(per_task, axis=0)
 
 
 def probability_of_improvement(
@@ -93,11 +107,10 @@ def probability_of_improvement(
         raise ValueError(f"both agents need the same tasks, got {sorted(x)} and {sorted(y)}")
     xs, ys = _stack_tasks(x), _stack_tasks(y)
     rng = np.random.default_rng(seed)
-    value = _poi(xs, ys, margin)
-    samples = np.empty(resamples)
-    for i in range(resamples):
-        samples[i] = _poi([t[rng.integers(0, t.size, t.size)] for t in xs],
-                          [t[rng.integers(0, t.size, t.size)] for t in ys], margin)
+    value = float(_poi(xs, ys, margin))
+    draws = _draws(xs + ys, resamples, rng)  # each resample draws X's tasks, then Y's
+    samples = _poi([np.stack([d[j] for d in draws]) for j in range(len(xs))],
+                   [np.stack([d[len(xs) + j] for d in draws]) for j in range(len(ys))], margin)
     alpha = (1 - confidence) / 2
     low, high = np.quantile(samples, [alpha, 1 - alpha])
     return value, float(low), float(high)
