@@ -16,6 +16,21 @@ if (_workers := os.environ.get("PYTEST_XDIST_WORKER_COUNT", "")).isdigit() and i
     os.environ.setdefault("OMP_NUM_THREADS", str(max(1, available_cores() // int(_workers))))
 
 
+# The suite's multi-process tests fork their workers: a spawned worker imports torch, torchrl
+# and the package afresh (about 5 s of a core each, most of the suite's time before). A user's
+# run spawns them (TorchRL's default): the tests that take `spawn_start`, and the recipes the
+# tests start as subprocesses, still spawn, so whatever a worker is sent must still pickle.
+torch.multiprocessing.set_start_method("fork", force=True)
+
+
+@pytest.fixture
+def spawn_start():
+    """Runs a test with TorchRL's default start method, spawn, as a user's run has it."""
+    torch.multiprocessing.set_start_method("spawn", force=True)
+    yield
+    torch.multiprocessing.set_start_method("fork", force=True)
+
+
 @pytest.fixture(autouse=True)
 def _deterministic():
     torch.manual_seed(0)

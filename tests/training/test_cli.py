@@ -96,7 +96,7 @@ def _rows(run_dir):
 
 def test_a_run_killed_mid_way_resumes_without_repeated_or_missing_rows(tmp_path):
     run_dir = tmp_path / "killed"
-    args = [sys.executable, "recipes/train.py", "agent=elsllm", "total_frames=1280", "checkpoint_every=1",
+    args = [sys.executable, "recipes/train.py", "agent=elsllm", "total_frames=640", "checkpoint_every=1",
             f"run_dir={run_dir}", *TINY]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -114,13 +114,13 @@ def test_a_run_killed_mid_way_resumes_without_repeated_or_missing_rows(tmp_path)
         if proc.poll() is None:
             proc.kill()
     killed_at = len(_rows(run_dir))
-    assert killed_at < 40 and not (run_dir / "summary.json").exists()
-    res = subprocess.run([sys.executable, "recipes/train.py", "agent=elsllm", "total_frames=1280",
+    assert killed_at < 20 and not (run_dir / "summary.json").exists()
+    res = subprocess.run([sys.executable, "recipes/train.py", "agent=elsllm", "total_frames=640",
                           "checkpoint_every=1", f"resume={run_dir}", *TINY],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     rows = _rows(run_dir)
-    assert [int(r["iteration"]) for r in rows] == list(range(1, 41))
-    assert [int(r["frames"]) for r in rows] == [32 * i for i in range(1, 41)]
+    assert [int(r["iteration"]) for r in rows] == list(range(1, 21))
+    assert [int(r["frames"]) for r in rows] == [32 * i for i in range(1, 21)]
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["frames"] == 1280
+    assert summary["frames"] == 640

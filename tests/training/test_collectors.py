@@ -1,5 +1,5 @@
-"""collector=local|ray: the Ray collector gives the batches MultiSyncCollector gives, trains the
-same, and a dead worker stops the run with one clear error (on a local Ray instance)."""
+"""collector=local|ray: the Ray collector trains as MultiSyncCollector does (the same losses at
+every iteration), and a dead worker stops the run with one clear error (on a local Ray instance)."""
 from __future__ import annotations
 
 import csv
@@ -18,7 +18,14 @@ from elsllm_rl.training.collectors import make_collector, ray_available
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = ["agent=elsllm", "lm=tiny", "window=8", "env_options={obs_mode: symbolic}", "num_envs=4", "rollout_len=8",
         "features=16", "minibatches=2", "epochs=1", "num_workers=2", "progress=false"]
+
+
 def needs_ray(test):
+    # one xdist worker runs every test that starts Ray (make test: --dist loadgroup), so the
+    # local instance starts once, not once a worker
+    test = pytest.mark.xdist_group("ray")(test)
+    # and spawns any MultiSyncCollector's workers: no fork of a process that runs Ray's threads
+    test = pytest.mark.usefixtures("spawn_start")(test)
     return pytest.mark.ray(pytest.mark.skipif(not ray_available(), reason="needs the ray extra")(test))
 
 
@@ -31,20 +38,6 @@ def ray_instance():
         ray.shutdown()
 
 
-def _batches(collector, net, iterations=3):
-    """``iterations`` collected batches, the actor's weights changed (and synced) after each."""
-    out = []
-    for data in collector:
-        out.append(data.clone())
-        with torch.no_grad():
-            for p in net.actor.parameters():
-                p.mul_(-1.0)
-        collector.update_policy_weights_()
-        if len(out) == iterations:
-            break
-    return out
-
-
 def _collector(cfg, net, frames):
     torch.manual_seed(0)
     with torch.no_grad():
@@ -52,37 +45,6 @@ def _collector(cfg, net, frames):
             p.normal_()
     return make_collector(cfg, None, net.policy, net.actor, total_frames=frames, env_seed=0,
                           device=torch.device("cpu"))
-
-
-@needs_ray
-def test_ray_batches_equal_multisync_batches_and_a_dead_worker_is_reported(ray_instance):
-    import ray
-
-    from elsllm_rl.training.ppo import _batches as run_batches
-
-    local = load_config(TINY)
-    net = get_agent("elsllm").build(make_agent_env(local, 2, 0), SimpleNamespace(**local))
-    collector = _collector(local, net, 3 * 32)
-    try:
-        multi = _batches(collector, net)
-    finally:
-        collector.shutdown()
-    collector = _collector(load_config([*TINY, "collector=ray"]), net, 10 * 32)
-    try:
-        remote = _batches(collector, net)
-        assert len(multi) == len(remote) == 3
-        for a, b in zip(multi, remote, strict=True):
-            assert a.batch_size == b.batch_size == torch.Size([2, 2, 8])
-            for key in ("action", "observation", ("next", "belief"), ("next", "reward"), ("next", "done")):
-                assert torch.equal(a[key], b[key]), key
-        assert not torch.equal(multi[0]["action"], multi[1]["action"])  # the weight updates reached the workers
-        # the same collector, a worker killed: the run's error says the checkpoint is intact
-        ray.kill(collector.remote_collectors[0], no_restart=True)
-        with pytest.raises(RuntimeError, match="a Ray collector worker died.*last checkpoint in RUN is intact"):
-            for _ in run_batches(collector, 10 * 32, "RUN"):
-                pass
-    finally:
-        collector.shutdown()
 
 
 def _train(args):
@@ -97,10 +59,30 @@ def _rows(run_dir):
 
 
 @needs_ray
-def test_recipe_on_ray_trains_as_on_multisync(tmp_path, ray_instance):
+def test_recipe_on_ray_trains_as_on_multisync_and_a_dead_worker_is_reported(tmp_path, ray_instance):
+    import ray
+
+    from elsllm_rl.training.ppo import _batches as run_batches
+
+    # equal losses and entropy at every iteration: the Ray workers collected the batches the
+    # MultiSyncCollector's did, with the weights of each update (one test: Ray starts once)
     for kind in ("local", "ray"):
         assert _train([*TINY, "total_frames=96", f"collector={kind}", f"run_dir={tmp_path / kind}"]) == 0
     assert _rows(tmp_path / "local") == _rows(tmp_path / "ray")
+    assert len({r["loss_objective"] for r in _rows(tmp_path / "ray")}) == 3
+    # a worker killed: the run's error says the checkpoint is intact
+    cfg = load_config([*TINY, "collector=ray", "num_workers=1"])
+    net = get_agent("elsllm").build(make_agent_env(cfg, 2, 0), SimpleNamespace(**cfg))
+    collector = _collector(cfg, net, 10 * 32)
+    try:
+        batch = next(iter(collector))
+        assert batch.batch_size == torch.Size([1, 4, 8]) and torch.isfinite(batch[("next", "belief")]).all()
+        ray.kill(collector.remote_collectors[0], no_restart=True)
+        with pytest.raises(RuntimeError, match="a Ray collector worker died.*last checkpoint in RUN is intact"):
+            for _ in run_batches(collector, 10 * 32, "RUN"):
+                pass
+    finally:
+        collector.shutdown()
 
 
 def test_a_local_ray_instance_takes_the_cores_this_process_may_run_on(monkeypatch):

@@ -54,8 +54,10 @@ def test_every_agent_trains_a_few_hundred_frames(tmp_path, agent):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("agent", ["elsllm", "lstm_ppo"])
-def test_multisync_collector_training(tmp_path, agent):
+@pytest.mark.parametrize(("agent", "start"), [("elsllm", "spawn"), ("lstm_ppo", "fork")])
+def test_multisync_collector_training(tmp_path, agent, start, request):
+    if start == "spawn":  # what a user's run does: the workers' env factories and policy pickle
+        request.getfixturevalue("spawn_start")
     summary = train(_cfg(tmp_path, f"agent={agent}", "num_workers=2", "total_frames=128"))
     assert summary["frames"] == 128
     assert len(_rows(tmp_path / "run")) == 2
