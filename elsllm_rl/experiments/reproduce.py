@@ -157,7 +157,7 @@ def report_experiments(budget: str, only: list[str], root: pathlib.Path, out: pa
             report_study(root / name, out / name, threshold=EXPERIMENTS[name].threshold,
                          title=f"{EXPERIMENTS[name].title}, {budget} budget", floor=floor if name == "fig7" else None)
     if "table2" in only:
-        value_error_table(budget, root, out, episodes or (4 if budget == "smoke" else 100))
+        value_error_table(budget, root, out, episodes or (2 if budget == "smoke" else 100))
     return write_report(budget, out, only, report)
 
 

@@ -24,8 +24,6 @@ def needs_ray(test):
     # one xdist worker runs every test that starts Ray (make test: --dist loadgroup), so the
     # local instance starts once, not once a worker
     test = pytest.mark.xdist_group("ray")(test)
-    # and spawns any MultiSyncCollector's workers: no fork of a process that runs Ray's threads
-    test = pytest.mark.usefixtures("spawn_start")(test)
     return pytest.mark.ray(pytest.mark.skipif(not ray_available(), reason="needs the ray extra")(test))
 
 
@@ -65,7 +63,9 @@ def test_recipe_on_ray_trains_as_on_multisync_and_a_dead_worker_is_reported(tmp_
     from elsllm_rl.training.ppo import _batches as run_batches
 
     # equal losses and entropy at every iteration: the Ray workers collected the batches the
-    # MultiSyncCollector's did, with the weights of each update (one test: Ray starts once)
+    # MultiSyncCollector's did, with the weights of each update. The local run goes first, so
+    # its workers fork (the suite's start method) before Ray's threads run in this process.
+    assert not ray.is_initialized()
     for kind in ("local", "ray"):
         assert _train([*TINY, "total_frames=96", f"collector={kind}", f"run_dir={tmp_path / kind}"]) == 0
     assert _rows(tmp_path / "local") == _rows(tmp_path / "ray")
