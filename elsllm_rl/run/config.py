@@ -9,6 +9,8 @@ today's YAML files can change or block an old run.
 from __future__ import annotations
 
 import contextlib
+import copy
+import functools
 import importlib.resources
 import pathlib
 from collections.abc import Sequence
@@ -86,9 +88,25 @@ def config_dir() -> pathlib.Path:
 
 
 def read_yaml(name: str, directory: str | pathlib.Path | None = None) -> dict:
-    """One YAML file of a configuration directory (the shipped one by default); ``{}`` when absent."""
+    """One YAML file of a configuration directory (the shipped one by default); ``{}`` when absent.
+
+    A fresh copy each call; the parse is cached while the file is unchanged (the dry run and
+    the reports load thousands of configurations, and parsing the shipped files was most of
+    their time).
+    """
     path = pathlib.Path(directory if directory is not None else config_dir()) / name
-    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+    try:
+        stat = path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        return {}
+    if not path.is_file():
+        return {}
+    return copy.deepcopy(_parsed_yaml(str(path.resolve()), stat.st_mtime_ns, stat.st_size))
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed_yaml(path: str, mtime_ns: int, size: int) -> dict:
+    return yaml.safe_load(pathlib.Path(path).read_text()) or {}
 
 
 def default_config(directory: str | pathlib.Path | None = None) -> dict:

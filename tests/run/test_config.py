@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from elsllm_rl.run import ConfigMismatchError, config_dir, default_config, load_config
-from elsllm_rl.run.config import normalise_legacy, tuned_settings
+from elsllm_rl.run.config import normalise_legacy, read_yaml, tuned_settings
 from elsllm_rl.training import train
 
 TINY = ["env=DoorKey-5x5", "env_options={obs_mode: symbolic}", "num_envs=2", "rollout_len=16", "minibatches=2",
@@ -72,3 +72,13 @@ def test_the_minibatch_rule_is_ppo_s_alone():
     with pytest.raises(ValueError, match="must be a multiple of minibatches=8"):
         load_config(["agent=ppo", *one_step])
     assert load_config(["agent=dtqn", *one_step])["rollout_len"] == 1
+
+
+def test_read_yaml_gives_a_fresh_copy_and_sees_an_edited_file(tmp_path):
+    (tmp_path / "a.yaml").write_text("lr: 0.001\nenv_options: {obs_mode: symbolic}\n")
+    first = read_yaml("a.yaml", tmp_path)
+    first["env_options"]["obs_mode"] = "rgb"  # a caller's change does not reach the next reader
+    assert read_yaml("a.yaml", tmp_path) == {"lr": 0.001, "env_options": {"obs_mode": "symbolic"}}
+    (tmp_path / "a.yaml").write_text("lr: 0.0025\n")
+    assert read_yaml("a.yaml", tmp_path) == {"lr": 0.0025}
+    assert read_yaml("missing.yaml", tmp_path) == {} and read_yaml("a.yaml", tmp_path / "nowhere") == {}
