@@ -23,6 +23,13 @@ if (_workers := os.environ.get("PYTEST_XDIST_WORKER_COUNT", "")).isdigit() and i
 torch.multiprocessing.set_start_method("fork", force=True)
 
 
+def pytest_collection_modifyitems(config, items):
+    """The `long` tests first (in their order, the rest after in theirs): under `pytest -n 2`
+    they then start at once, and the workers end together instead of one waiting on a long
+    test that happened to start late."""
+    items.sort(key=lambda item: item.get_closest_marker("long") is None)
+
+
 @pytest.fixture
 def spawn_start():
     """Runs a test with TorchRL's default start method, spawn, as a user's run has it."""

@@ -9,6 +9,8 @@ import sys
 import sysconfig
 import zipfile
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 TRAIN = """
@@ -23,6 +25,7 @@ print("frames", train(cfg)["frames"], "configs", config_dir())
 """
 
 
+@pytest.mark.long
 def test_the_wheel_installs_and_trains_from_anywhere(tmp_path):
     dist = tmp_path / "dist"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(dist),

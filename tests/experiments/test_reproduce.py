@@ -350,6 +350,7 @@ def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, m
         reproduce.random_policy_returns(["DoorKey-5x5"], path, 4)  # another episode count is played
 
 
+@pytest.mark.long
 @pytest.mark.procgen
 def test_smoke_budget_runs_every_experiment_and_writes_a_verdict_per_claim(tmp_path):
     assert reproduce.reproduce("smoke", list(specs.PAPER_CLAIMS), tmp_path, parallel=1, in_process=True) == 0

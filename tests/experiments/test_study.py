@@ -18,6 +18,7 @@ TINY = [
 ]
 
 
+@pytest.mark.long
 def test_study_runs_two_at_a_time_skips_done_runs_and_reports(tmp_path):
     """The recipe as a user runs it: two runs at once, one thread each, then skipped."""
     args = [sys.executable, "recipes/study.py", "run", "--envs", "DoorKey-5x5", "--agents", "ppo", "--seeds", "0", "1",

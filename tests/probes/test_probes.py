@@ -203,6 +203,7 @@ def test_replayed_beliefs_equal_the_belief_transforms():
     torch.testing.assert_close(replay, td["belief"], atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.long
 def test_a_probe_study_writes_its_files_and_the_summary_reads_them(tmp_path):
     from elsllm_rl.probes.report import probe_study, summarize
 

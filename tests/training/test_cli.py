@@ -94,6 +94,7 @@ def _rows(run_dir):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.long
 def test_a_run_killed_mid_way_resumes_without_repeated_or_missing_rows(tmp_path):
     run_dir = tmp_path / "killed"
     args = [sys.executable, "recipes/train.py", "agent=elsllm", "total_frames=640", "checkpoint_every=1",

@@ -56,6 +56,7 @@ def _rows(run_dir):
         return [{k: r[k] for k in ("frames", "loss_objective", "loss_critic", "entropy")} for r in csv.DictReader(f)]
 
 
+@pytest.mark.long
 @needs_ray
 def test_recipe_on_ray_trains_as_on_multisync_and_a_dead_worker_is_reported(tmp_path, ray_instance):
     import ray
