@@ -22,7 +22,7 @@ run: setup
 test: setup
 	.venv/bin/ruff check .
 	.venv/bin/lint-imports --no-cache
-	$(PY) -m pytest -n 2 --dist loadgroup -q --timeout 600 $(ARGS)
+	$(PY) -m pytest -n 2 -q --timeout 600 $(ARGS)
 
 bench: setup
 	$(PY) bench/belief_throughput.py

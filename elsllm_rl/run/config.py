@@ -13,6 +13,7 @@ import copy
 import functools
 import importlib.resources
 import pathlib
+import stat
 from collections.abc import Sequence
 
 import yaml
@@ -96,12 +97,12 @@ def read_yaml(name: str, directory: str | pathlib.Path | None = None) -> dict:
     """
     path = pathlib.Path(directory if directory is not None else config_dir()) / name
     try:
-        stat = path.stat()
-    except (FileNotFoundError, NotADirectoryError):
+        st = path.stat()
+    except OSError:
         return {}
-    if not path.is_file():
+    if not stat.S_ISREG(st.st_mode):
         return {}
-    return copy.deepcopy(_parsed_yaml(str(path.resolve()), stat.st_mtime_ns, stat.st_size))
+    return copy.deepcopy(_parsed_yaml(str(path.resolve()), st.st_mtime_ns, st.st_size))
 
 
 @functools.lru_cache(maxsize=64)

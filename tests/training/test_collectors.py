@@ -21,9 +21,6 @@ TINY = ["agent=elsllm", "lm=tiny", "window=8", "env_options={obs_mode: symbolic}
 
 
 def needs_ray(test):
-    # one xdist worker runs every test that starts Ray (make test: --dist loadgroup), so the
-    # local instance starts once, not once a worker
-    test = pytest.mark.xdist_group("ray")(test)
     return pytest.mark.ray(pytest.mark.skipif(not ray_available(), reason="needs the ray extra")(test))
 
 
