@@ -20,13 +20,14 @@ from elsllm_rl.analysis import (
     bootstrap_ci,
     frames_to_return,
     iqm,
+    late_rise,
     probability_of_improvement,
     stratified_bootstrap_ci,
     training_seconds,
 )
 from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
 from elsllm_rl.analysis.run_cost import cpu_time_line
-from elsllm_rl.experiments.claims import PRACTICAL_MARGIN
+from elsllm_rl.experiments.claims import PRACTICAL_MARGIN, plateaued
 from elsllm_rl.experiments.jobs import Job, finished_in, set_aside, settled
 from elsllm_rl.run import plot_runs, read_metrics
 from elsllm_rl.run.run_dir import path_safe
@@ -82,7 +83,8 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
     table covers every run in ``out``, those copied there by earlier reports included, so
     a study spread over sessions (or clones) reports all its committed runs. The README
     has the final-window figures (mean ± std over seeds, the final return's bootstrap
-    interval), the frames to ``threshold``, the across-task IQM and probability of
+    interval), each seed's final return and whether each cell's curves have plateaued,
+    the frames to ``threshold``, the across-task IQM and probability of
     improvement, the CPU time, one curve PNG per env and a figure of every task
     (``title``: its title before the frames per run), and each env's configuration.
     ``floor``: the uniform-random policy's returns per task (a JSON
@@ -116,6 +118,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
         by_agent[summary["env"]][summary["agent"]].append(run_dir)
         metrics = read_metrics(run_dir)
         summary["frames_to_threshold"] = frames_to_return(metrics, threshold, summary["final_window"])
+        summary["late_rise"] = late_rise(metrics)
         if "time_collect" in metrics or "time_update" in metrics:  # older metrics.csv files lack them
             seconds[summary["agent"]] += training_seconds(metrics)
         finals[(summary["env"], summary["agent"])].append(summary)
@@ -155,6 +158,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
             f"{fmt([r['final_success_rate'] for r in runs])} | {reached(runs)} |"
         )
     lines.append("")
+    lines += _seed_table(finals)
     envs = sorted({env for env, _ in finals})
     floors = _floors(floor, envs)
     if floors:
@@ -220,6 +224,25 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
     (out / "README.md").write_text("\n".join(lines) + "\n")
     logger.info("wrote %s", out / "README.md")
     return out / "README.md"
+
+
+def _seed_table(finals: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """The README's table of each seed's final return (where a cell's seeds split between
+    solving and failing shows there, not in its mean) and whether the cell's curves have
+    plateaued (:func:`~elsllm_rl.experiments.claims.plateaued`; *rising* where not)."""
+    lines = [("Each seed's final return (*seed: return*), and the cell's curves: *plateaued*, or *rising* "
+              "(the mean return of the last 20% of frames above the 20% before by more than "
+              f"{PRACTICAL_MARGIN} and twice its standard error; no final-return verdict is drawn there):"), "",
+             "| env | agent | seeds | each seed's final return | mean late rise | curves |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for (env, agent), runs in sorted(finals.items()):
+        runs = sorted(runs, key=lambda r: r.get("seed", 0))
+        seeds = ", ".join(f"{r.get('seed', '?')}: {r['final_return']:.3f}" for r in runs)
+        rises = [r["late_rise"] for r in runs if not math.isnan(r["late_rise"])]
+        rise = f"{statistics.mean(rises):+.3f}" if rises else "n/a"
+        curves = ("plateaued" if plateaued(rises) else "rising") if rises else "unknown"
+        lines.append(f"| {env} | {agent} | {len(runs)} | {seeds} | {rise} | {curves} |")
+    return [*lines, ""]
 
 
 def _floors(path: pathlib.Path | None, envs: list[str]) -> dict[str, tuple[float, int]]:

@@ -75,6 +75,20 @@ def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_impro
     assert (out / "figure.png").is_file()
 
 
+def test_report_lists_each_seed_and_marks_rising_and_plateaued_cells(tmp_path):
+    root, out = tmp_path / "runs", tmp_path / "out"
+    _fake_grid(root, ("Unlock",))  # curves rising linearly to the end
+    for seed, final in ((1, 0.0), (0, 0.95)):  # a cell split between solving and failing, flat at the end
+        _fake_run(root, "helm", "Unlock", seed, final)
+        path = root / f"helm_Unlock_s{seed}" / "metrics.csv"
+        rows = path.read_text().splitlines()
+        path.write_text("\n".join(rows[:1] + [",".join([r.split(",")[0], r.split(",")[1], str(final), "20",
+                                                        str(final), "4", "1", "2"]) for r in rows[1:]]) + "\n")
+    table = report_study(root, out).read_text()
+    assert "| Unlock | elsllm | 3 | 0: 0.900, 1: 0.910, 2: 0.920 | +0.182 | rising |" in table
+    assert "| Unlock | helm | 2 | 0: 0.950, 1: 0.000 | +0.000 | plateaued |" in table
+
+
 def test_report_aggregates_over_the_tasks_every_agent_has_run(tmp_path):
     root, out = tmp_path / "runs", tmp_path / "out"
     _fake_grid(root, ("DoorKey-5x5", "DoorKey-6x6"))
