@@ -228,20 +228,25 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
 
 def _seed_table(finals: dict[tuple[str, str], list[dict]]) -> list[str]:
     """The README's table of each seed's final return (where a cell's seeds split between
-    solving and failing shows there, not in its mean) and whether the cell's curves have
-    plateaued (:func:`~elsllm_rl.experiments.claims.plateaued`; *rising* where not)."""
+    solving and failing shows there, not in its mean), the largest late rise of a seed (a
+    seed still climbing in a cell the rule reads as plateaued within its seeds' noise shows
+    there) and whether the cell's curves have plateaued
+    (:func:`~elsllm_rl.experiments.claims.plateaued`; *rising* where not)."""
     lines = [("Each seed's final return (*seed: return*), and the cell's curves: *plateaued*, or *rising* "
               "(the mean return of the last 20% of frames above the 20% before by more than "
               f"{PRACTICAL_MARGIN} and twice its standard error; no final-return verdict is drawn there):"), "",
-             "| env | agent | seeds | each seed's final return | mean late rise | curves |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             "| env | agent | seeds | each seed's final return | mean late rise | largest (seed) | curves |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for (env, agent), runs in sorted(finals.items()):
         runs = sorted(runs, key=lambda r: r.get("seed", 0))
         seeds = ", ".join(f"{r.get('seed', '?')}: {r['final_return']:.3f}" for r in runs)
-        rises = [r["late_rise"] for r in runs if not math.isnan(r["late_rise"])]
+        known = [r for r in runs if not math.isnan(r["late_rise"])]
+        rises = [r["late_rise"] for r in known]
         rise = f"{statistics.mean(rises):+.3f}" if rises else "n/a"
+        top = max(known, key=lambda r: r["late_rise"], default=None)
+        largest = f"{top['late_rise']:+.3f} ({top.get('seed', '?')})" if top else "n/a"
         curves = ("plateaued" if plateaued(rises) else "rising") if rises else "unknown"
-        lines.append(f"| {env} | {agent} | {len(runs)} | {seeds} | {rise} | {curves} |")
+        lines.append(f"| {env} | {agent} | {len(runs)} | {seeds} | {rise} | {largest} | {curves} |")
     return [*lines, ""]
 
 

@@ -85,8 +85,8 @@ def test_report_lists_each_seed_and_marks_rising_and_plateaued_cells(tmp_path):
         path.write_text("\n".join(rows[:1] + [",".join([r.split(",")[0], r.split(",")[1], str(final), "20",
                                                         str(final), "4", "1", "2"]) for r in rows[1:]]) + "\n")
     table = report_study(root, out).read_text()
-    assert "| Unlock | elsllm | 3 | 0: 0.900, 1: 0.910, 2: 0.920 | +0.182 | rising |" in table
-    assert "| Unlock | helm | 2 | 0: 0.950, 1: 0.000 | +0.000 | plateaued |" in table
+    assert "| Unlock | elsllm | 3 | 0: 0.900, 1: 0.910, 2: 0.920 | +0.182 | +0.184 (2) | rising |" in table
+    assert "| Unlock | helm | 2 | 0: 0.950, 1: 0.000 | +0.000 | +0.000 (0) | plateaued |" in table
 
 
 def test_report_aggregates_over_the_tasks_every_agent_has_run(tmp_path):
