@@ -147,7 +147,7 @@ def _seed_counts(budget: str, name: str) -> str:
 
 def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
     """A table cell of a :class:`~elsllm_rl.experiments.claims.Comparison`:
-    ``ahead (+0.270, p 0.004)``, ``level within ±0.12 (+0.003, p 0.84)``,
+    ``ahead (+0.270, p 0.004)``, ``level within ±0.12 (+0.003, p 0.84)`` (``p 0.002`` below 0.01),
     ``too few seeds (3 and 3; +0.030)``, ``still rising at 600k (+0.020)``."""
     word = (words or {}).get(c.verdict, c.verdict)
     if math.isnan(c.difference):
@@ -155,7 +155,8 @@ def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
     if c.verdict in ("ahead", "behind"):
         return f"{word} ({c.difference:+.3f}, p {c.p:.3f})"
     if c.verdict == "level":
-        return f"{word} within ±{c.detectable:.2f} ({c.difference:+.3f}, p {c.p:.2f})"
+        # two decimals, three below 0.01 (a difference real but under the margin is level too)
+        return f"{word} within ±{c.detectable:.2f} ({c.difference:+.3f}, p {c.p:{'.2f' if c.p >= 0.01 else '.3f'}})"
     if c.verdict == "too few seeds" and c.needed:
         return (f"{word} for a family of {c.family} ({c.seeds[0]} and {c.seeds[1]}; needs {c.needed} a side; "
                 f"{c.difference:+.3f})")

@@ -416,3 +416,10 @@ def test_table1_reads_dtqns_greedy_evaluations_where_a_run_has_them(tmp_path):
         (run / "summary.json").write_text(json.dumps({"env": "Unlock", "agent": "dtqn", "final_return": 0.5, **extra}))
     assert report.read_finals(tmp_path, greedy=True)[("Unlock", "dtqn")] == [0.9, 0.5]
     assert report.read_finals(tmp_path)[("Unlock", "dtqn")] == [0.5, 0.5]
+
+
+def test_a_level_cell_shows_a_p_below_001_to_three_decimals():
+    """A difference real but under the practical margin reads level, and its p is not shown as 0.00."""
+    small = report._cell(claims.Comparison("level", 0.006, 0.0016, 0.01, (7, 7)))
+    assert small == "level within ±0.01 (+0.006, p 0.002)"
+    assert report._cell(claims.Comparison("level", 0.006, 0.5, 0.01, (7, 7))) == "level within ±0.01 (+0.006, p 0.50)"
