@@ -212,7 +212,7 @@ def best_or_on_par(verdicts: dict[str, dict[str, str]], envs: list[str], baselin
     ran = [e for e in envs if all(verdicts[e][o] in DECIDED for o in baselines)]
     behind = [e for e in ran if any(verdicts[e][o] == "behind" for o in baselines)]
     on_par = [e for e in ran if all(verdicts[e][o] in ("ahead", "level") for o in baselines)]
-    partial = f" ({len(ran)} of {len(envs)} tasks run)" if len(ran) < len(envs) else ""
+    partial = f" ({len(ran)} of {len(envs)} tasks decided)" if len(ran) < len(envs) else ""
     some = any(verdicts[e][o] != "not run" for e in envs for o in baselines)
     if not ran:
         return f"{INCONCLUSIVE} (" + ("no task has enough seeds of every agent yet" if some else "not run") + ")", []
@@ -233,7 +233,7 @@ def helm_inferior(helm_verdicts: list[str], tasks: int, ran: bool = False) -> st
         return "does not hold"
     if len(helm_verdicts) == tasks and all(x == "ahead" for x in helm_verdicts):
         return "holds"
-    return INCONCLUSIVE + (f" ({len(helm_verdicts)} of {tasks} tasks run)" if len(helm_verdicts) < tasks else "")
+    return INCONCLUSIVE + (f" ({len(helm_verdicts)} of {tasks} tasks decided)" if len(helm_verdicts) < tasks else "")
 
 
 def mixed_against(got: list[str], tasks: int) -> str:

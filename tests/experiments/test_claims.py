@@ -87,6 +87,9 @@ def test_the_claims_read_their_families_verdicts():
     assert claims.best_or_on_par({"t": {"a": "too few seeds", "b": "ahead"}}, ["t"], ["a", "b"])[0].startswith(
         "inconclusive at this budget (no task has enough seeds")
     assert claims.helm_inferior([], 7, ran=True) == "inconclusive at this budget (no comparison decided yet)"
+    assert claims.helm_inferior(["level"], 7) == "inconclusive at this budget (1 of 7 tasks decided)"
+    assert claims.best_or_on_par({"t": {"a": "level"}, "u": {"a": "too few seeds"}}, ["t", "u"], ["a"])[0] == (
+        "inconclusive at this budget (1 of 2 tasks decided)")
     assert claims.dtqn_reproduced({"DoorKey-5x5": 0.143}, {"DoorKey-5x5": 0.94}) == "not reproduced; claim not tested"
 
 
