@@ -14,7 +14,7 @@ from elsllm_rl.analysis.statistics import detectable_difference, holm, permutati
 
 __all__ = [
     "ALPHA", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison", "against_paper", "all_ahead",
-    "best_or_on_par", "compare", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
+    "best_or_on_par", "compare", "curves", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
     "lowest_first", "mixed_against", "plateaued", "pretraining_helps", "seeds_for_family",
 ]
 
@@ -185,6 +185,19 @@ def plateaued(rises: list[float], margin: float = PRACTICAL_MARGIN) -> bool:
     mean = statistics.mean(rises)
     se = math.sqrt(_var(rises) / len(rises))
     return mean <= max(margin, 2 * se)
+
+
+def curves(rises: list[float], margin: float = PRACTICAL_MARGIN) -> str:
+    """A cell's curves in a word: ``plateaued`` or ``rising`` by :func:`plateaued`, or
+    ``unknown`` where no run's late rise is known (no metrics, or no episode in a window).
+
+    Examples:
+        >>> curves([0.001, -0.002]), curves([0.15, 0.2, 0.1]), curves([float("nan")])
+        ('plateaued', 'rising', 'unknown')
+    """
+    if all(math.isnan(x) for x in rises):
+        return "unknown"
+    return "plateaued" if plateaued(rises, margin) else "rising"
 
 
 def all_ahead(got: list[str]) -> str:

@@ -22,13 +22,13 @@ from elsllm_rl.experiments.claims import (
     all_ahead,
     best_or_on_par,
     compare,
+    curves,
     dtqn_reproduced,
     helm_inferior,
     in_family,
     long_tasks_unconverged,
     lowest_first,
     mixed_against,
-    plateaued,
     pretraining_helps,
 )
 from elsllm_rl.experiments.jobs import Job, settled
@@ -156,7 +156,8 @@ def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
         return f"{word} ({c.difference:+.3f}, p {c.p:.3f})"
     if c.verdict == "level":
         # two decimals, three below 0.01 (a difference real but under the margin is level too)
-        return f"{word} within ±{c.detectable:.2f} ({c.difference:+.3f}, p {c.p:{'.2f' if c.p >= 0.01 else '.3f'}})"
+        p = f"{c.p:.2f}" if c.p >= 0.01 else f"{c.p:.3f}"
+        return f"{word} within ±{c.detectable:.2f} ({c.difference:+.3f}, p {p})"
     if c.verdict == "too few seeds" and c.needed:
         return (f"{word} for a family of {c.family} ({c.seeds[0]} and {c.seeds[1]}; needs {c.needed} a side; "
                 f"{c.difference:+.3f})")
@@ -169,8 +170,7 @@ def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
 
 def _rising(rises: list[float] | None) -> bool:
     """A cell whose curves are known (its runs' metrics) and have not plateaued."""
-    known = [x for x in rises or [] if not math.isnan(x)]
-    return bool(known) and not plateaued(known)
+    return curves(rises or []) == "rising"
 
 
 def _comparisons(finals, envs, agent, others, rises=None, frames=None) -> dict[tuple[str, str], Comparison]:

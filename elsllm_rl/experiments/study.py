@@ -27,7 +27,7 @@ from elsllm_rl.analysis import (
 )
 from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
 from elsllm_rl.analysis.run_cost import cpu_time_line
-from elsllm_rl.experiments.claims import PRACTICAL_MARGIN, plateaued
+from elsllm_rl.experiments.claims import PRACTICAL_MARGIN, curves
 from elsllm_rl.experiments.jobs import Job, finished_in, set_aside, settled
 from elsllm_rl.run import plot_runs, read_metrics
 from elsllm_rl.run.run_dir import path_safe
@@ -238,15 +238,14 @@ def _seed_table(finals: dict[tuple[str, str], list[dict]]) -> list[str]:
              "| env | agent | seeds | each seed's final return | mean late rise | largest (seed) | curves |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for (env, agent), runs in sorted(finals.items()):
-        runs = sorted(runs, key=lambda r: r.get("seed", 0))
-        seeds = ", ".join(f"{r.get('seed', '?')}: {r['final_return']:.3f}" for r in runs)
+        runs = sorted(runs, key=lambda r: r["seed"])
+        seeds = ", ".join(f"{r['seed']}: {r['final_return']:.3f}" for r in runs)
         known = [r for r in runs if not math.isnan(r["late_rise"])]
-        rises = [r["late_rise"] for r in known]
-        rise = f"{statistics.mean(rises):+.3f}" if rises else "n/a"
+        rise = f"{statistics.mean(r['late_rise'] for r in known):+.3f}" if known else "n/a"
         top = max(known, key=lambda r: r["late_rise"], default=None)
-        largest = f"{top['late_rise']:+.3f} ({top.get('seed', '?')})" if top else "n/a"
-        curves = ("plateaued" if plateaued(rises) else "rising") if rises else "unknown"
-        lines.append(f"| {env} | {agent} | {len(runs)} | {seeds} | {rise} | {largest} | {curves} |")
+        largest = f"{top['late_rise']:+.3f} ({top['seed']})" if top else "n/a"
+        cell = curves([r["late_rise"] for r in runs])
+        lines.append(f"| {env} | {agent} | {len(runs)} | {seeds} | {rise} | {largest} | {cell} |")
     return [*lines, ""]
 
 
