@@ -236,7 +236,7 @@ def _table(intro: str, header: list[str], rows: list[list[str]]) -> list[str]:
 
 def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
     from elsllm_rl.analysis import bootstrap_ci, frames_to_return, late_rise, return_auc
-    from elsllm_rl.experiments.claims import compare, plateaued
+    from elsllm_rl.experiments.claims import climb_bound, compare, plateaued
     from elsllm_rl.run import plot_runs, read_metrics
 
     out.mkdir(parents=True, exist_ok=True)
@@ -294,7 +294,8 @@ def report(root: pathlib.Path, out: pathlib.Path, frames: int = FRAMES) -> None:
     lines += _table(
         "Still rising at the end? Each seed's mean return over the last 20% of its frames minus over the 20% "
         "before (`analysis.late_rise`); a cell has plateaued when their mean is at most the 0.01 margin or within "
-        "twice its standard error of zero (`claims.plateaued`), and only then is a final-return verdict drawn.",
+        f"twice its standard error of zero and no seed's is above {climb_bound():g} (`claims.plateaued`), and only "
+        "then is a final-return verdict drawn.",
         ["implementation", "late rise per seed", "mean", "plateaued"],
         [[label, _seeds(rises[label], "+.3f"), f"{statistics.mean(rises[label].values()):+.3f}",
           "yes" if plateaued(list(rises[label].values())) else "no"] for label in labels])

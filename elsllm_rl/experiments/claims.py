@@ -13,8 +13,8 @@ from dataclasses import dataclass, replace
 from elsllm_rl.analysis.statistics import detectable_difference, holm, permutation_test
 
 __all__ = [
-    "ALPHA", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison", "against_paper", "all_ahead",
-    "best_or_on_par", "compare", "curves", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
+    "ALPHA", "CLIMB_FRACTION", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison", "against_paper", "all_ahead",
+    "best_or_on_par", "climb_bound", "compare", "curves", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
     "lowest_first", "mixed_against", "plateaued", "pretraining_helps", "seeds_for_family",
 ]
 
@@ -31,6 +31,11 @@ MIN_SEEDS = 5
 #: the verdicts of `compare` that decide a comparison; "too few seeds", "still rising" and
 #: "no episode ended" do not
 DECIDED = ("ahead", "behind", "level")
+#: a seed whose mean return over its last 20% of frames is above the 20% before by more than
+#: this fraction of the task's success threshold is still learning (it found the task's
+#: sequence late), whatever its cell's other seeds do: 0.2 on MiniGrid's 0-1 return, ten times
+#: the largest rise of a seed in the DoorKey-5x5 cells, where every run has plateaued
+CLIMB_FRACTION = 0.25
 INCONCLUSIVE = "inconclusive at this budget"
 
 
@@ -169,25 +174,42 @@ def in_family(comparisons: dict, margin: float = PRACTICAL_MARGIN, alpha: float 
     return out
 
 
-def plateaued(rises: list[float], margin: float = PRACTICAL_MARGIN) -> bool:
+def climb_bound(threshold: float = 0.8) -> float:
+    """The late rise of one seed past which its cell is still rising: :data:`CLIMB_FRACTION`
+    of the task's success ``threshold`` (0.8 on MiniGrid, 5 on Procgen).
+
+    Examples:
+        >>> climb_bound(), climb_bound(5.0)
+        (0.2, 1.25)
+    """
+    return CLIMB_FRACTION * threshold
+
+
+def plateaued(rises: list[float], margin: float = PRACTICAL_MARGIN, climb: float | None = None) -> bool:
     """Whether a cell's curves have plateaued: ``rises`` holds each seed's mean return over the
     last 20% of its frames minus over the 20% before (:func:`elsllm_rl.analysis.late_rise`);
     the cell has plateaued when their mean is at most the margin, or within twice its
-    standard error of zero.
+    standard error of zero, and no seed rises by more than ``climb`` (:func:`climb_bound`,
+    MiniGrid's by default): one seed still climbing is not averaged away by the others' noise,
+    nor by a seed that collapsed.
 
     Examples:
         >>> plateaued([0.001, -0.002, 0.0]), plateaued([0.15, 0.2, 0.1])
         (True, False)
+        >>> plateaued([0.55, 0.0, -0.004])  # one seed found the task late: within 2 SE, still rising
+        False
     """
     rises = [x for x in rises if not math.isnan(x)]
     if not rises:
+        return False
+    if max(rises) > (climb_bound() if climb is None else climb):
         return False
     mean = statistics.mean(rises)
     se = math.sqrt(_var(rises) / len(rises))
     return mean <= max(margin, 2 * se)
 
 
-def curves(rises: list[float], margin: float = PRACTICAL_MARGIN) -> str:
+def curves(rises: list[float], margin: float = PRACTICAL_MARGIN, climb: float | None = None) -> str:
     """A cell's curves in a word: ``plateaued`` or ``rising`` by :func:`plateaued`, or
     ``unknown`` where no run's late rise is known (no metrics, or no episode in a window).
 
@@ -197,7 +219,7 @@ def curves(rises: list[float], margin: float = PRACTICAL_MARGIN) -> str:
     """
     if all(math.isnan(x) for x in rises):
         return "unknown"
-    return "plateaued" if plateaued(rises, margin) else "rising"
+    return "plateaued" if plateaued(rises, margin, climb) else "rising"
 
 
 def all_ahead(got: list[str]) -> str:

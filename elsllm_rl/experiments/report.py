@@ -21,6 +21,7 @@ from elsllm_rl.experiments.claims import (
     against_paper,
     all_ahead,
     best_or_on_par,
+    climb_bound,
     compare,
     curves,
     dtqn_reproduced,
@@ -168,28 +169,32 @@ def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
     return f"{word} ({c.difference:+.3f})"
 
 
-def _rising(rises: list[float] | None) -> bool:
-    """A cell whose curves are known (its runs' metrics) and have not plateaued."""
-    return curves(rises or []) == "rising"
+def _rising(rises: list[float] | None, climb: float | None = None) -> bool:
+    """A cell whose curves are known (its runs' metrics) and have not plateaued (a seed's
+    ``climb`` bound: :func:`~elsllm_rl.experiments.claims.climb_bound`)."""
+    return curves(rises or [], climb=climb) == "rising"
 
 
-def _comparisons(finals, envs, agent, others, rises=None, frames=None) -> dict[tuple[str, str], Comparison]:
+def _comparisons(finals, envs, agent, others, rises=None, frames=None,
+                 climb=None) -> dict[tuple[str, str], Comparison]:
     """``agent`` against each of ``others`` on each task, as one family (Holm): a cell whose
-    curves still rise (``rises``, :func:`read_rises`) decides nothing."""
+    curves still rise (``rises``, :func:`read_rises`; a seed's ``climb`` bound) decides nothing."""
     out = {}
     for env in envs:
         for o in others:
             if (env, agent) in finals and (env, o) in finals:
-                rising = rises is not None and (_rising(rises.get((env, agent))) or _rising(rises.get((env, o))))
+                rising = rises is not None and (_rising(rises.get((env, agent)), climb)
+                                                or _rising(rises.get((env, o)), climb))
                 out[(env, o)] = compare(finals[(env, agent)], finals[(env, o)], rising=rising,
                                         frames=(frames or {}).get((env, agent)))
     return in_family(out)
 
 
-def _pairwise(finals, envs, agent, others, rises=None, frames=None) -> tuple[list[str], dict[str, dict[str, str]]]:
+def _pairwise(finals, envs, agent, others, rises=None, frames=None,
+              climb=None) -> tuple[list[str], dict[str, dict[str, str]]]:
     """The table of ``agent`` against ``others`` per task and each cell's verdict (``not run``
     where a side has no runs)."""
-    family = _comparisons(finals, envs, agent, others, rises, frames)
+    family = _comparisons(finals, envs, agent, others, rises, frames, climb)
     rows = ["| task | " + " | ".join(f"{agent} vs {o}" for o in others) + " |",
             "| --- | " + " | ".join("---" for _ in others) + " |"]
     verdicts: dict[str, dict[str, str]] = {}
@@ -264,10 +269,11 @@ def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, lis
 
 
 def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
-                 decisive: list[str] | None = None, note: str | None = None, rises=None, frames=None) -> list[str]:
+                 decisive: list[str] | None = None, note: str | None = None, rises=None, frames=None,
+                 climb=None) -> list[str]:
     """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
     verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table."""
-    rows, v = _pairwise(finals, envs, "elsllm", others, rises, frames)
+    rows, v = _pairwise(finals, envs, "elsllm", others, rises, frames, climb)
     got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
     return _verdict_lines(title, claim, all_ahead(got), rows + (["", note] if note else []))
 
@@ -307,11 +313,11 @@ _CONTROL_NAMES = {"elsllm_random_lm": "a random-weight LM", "elsllm_zero_belief"
 
 
 def _pretraining(title: str, finals, envs: list[str], rises, frames, probes: pathlib.Path | None,
-                 shown: str = "") -> list[str]:
+                 shown: str = "", threshold: float = 0.8) -> list[str]:
     """"What pre-training buys": ELSLLM against each control per task (one family, Holm),
     a verdict per control, the probability of improvement across tasks, and the probe table
     of the LMs' beliefs where the probe studies are committed (``probes``, named ``shown``)."""
-    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames)
+    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames, climb_bound(threshold))
     lines = [f"### {title}", "",
              ("Not a claim of the paper: its premise, that the pre-trained LM's knowledge makes the better belief, "
               "which no experiment of the paper isolates. ELSLLM (Figure 6's cells) against two controls at "
@@ -374,7 +380,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "needs K a side* says so, whatever the difference), and a final-return verdict needs plateaued curves "
               "(*still rising at N frames*: "
               "the mean return of a cell's last 20% of frames above the 20% before by more than the margin and "
-              "twice its standard error). The rule's false-call rate is measured on simulated agents at the "
+              "twice its standard error, or one seed's by more than a quarter of the success threshold, "
+              f"{climb_bound():g} on MiniGrid: a seed that found the task late). The rule's false-call rate is measured on simulated agents at the "
               "spreads of these runs (`tests/experiments/test_claims.py`)."), ""]
     lines += ["| experiment | frames per run here | the paper's | seeds a cell (the plan) | results |",
               "| --- | --- | --- | --- | --- |"]
@@ -407,7 +414,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         return read(out / name, skip=frozenset(stale.get(name, {}))) if (out / name).is_dir() else {}
 
     def curves(name):  # what the plateau rule reads: each run's late rise, each cell's frames
-        return {"rises": section(name, read_rises), "frames": section(name, read_frames)}
+        return {"rises": section(name, read_rises), "frames": section(name, read_frames),
+                "climb": climb_bound(EXPERIMENTS[name].threshold)}
 
     if "fig6" in claims or "table1" in claims:
         finals = section("fig6")
@@ -522,7 +530,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                 merged[read] = {**cells, **section(name, read)}
             lines += _pretraining(exp.title, merged[read_finals], exp.envs[budget], merged[read_rises],
                                   merged[read_frames], probes if name == "pretraining" else None,
-                                  os.path.relpath(probes, path.parent))
+                                  os.path.relpath(probes, path.parent), exp.threshold)
     if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}

@@ -27,7 +27,7 @@ from elsllm_rl.analysis import (
 )
 from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
 from elsllm_rl.analysis.run_cost import cpu_time_line
-from elsllm_rl.experiments.claims import PRACTICAL_MARGIN, curves
+from elsllm_rl.experiments.claims import PRACTICAL_MARGIN, climb_bound, curves
 from elsllm_rl.experiments.jobs import Job, finished_in, set_aside, settled
 from elsllm_rl.run import plot_runs, read_metrics
 from elsllm_rl.run.run_dir import path_safe
@@ -158,7 +158,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
             f"{fmt([r['final_success_rate'] for r in runs])} | {reached(runs)} |"
         )
     lines.append("")
-    lines += _seed_table(finals)
+    lines += _seed_table(finals, climb_bound(threshold))
     envs = sorted({env for env, _ in finals})
     floors = _floors(floor, envs)
     if floors:
@@ -226,15 +226,16 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
     return out / "README.md"
 
 
-def _seed_table(finals: dict[tuple[str, str], list[dict]]) -> list[str]:
+def _seed_table(finals: dict[tuple[str, str], list[dict]], climb: float) -> list[str]:
     """The README's table of each seed's final return (where a cell's seeds split between
-    solving and failing shows there, not in its mean), the largest late rise of a seed (a
-    seed still climbing in a cell the rule reads as plateaued within its seeds' noise shows
-    there) and whether the cell's curves have plateaued
-    (:func:`~elsllm_rl.experiments.claims.plateaued`; *rising* where not)."""
+    solving and failing shows there, not in its mean), the largest late rise of a seed and
+    whether the cell's curves have plateaued
+    (:func:`~elsllm_rl.experiments.claims.plateaued`, a seed rising by more than ``climb``
+    marking its cell; *rising* where not)."""
     lines = [("Each seed's final return (*seed: return*), and the cell's curves: *plateaued*, or *rising* "
               "(the mean return of the last 20% of frames above the 20% before by more than "
-              f"{PRACTICAL_MARGIN} and twice its standard error; no final-return verdict is drawn there):"), "",
+              f"{PRACTICAL_MARGIN} and twice its standard error, or one seed's by more than {climb:g}; no "
+              "final-return verdict is drawn there):"), "",
              "| env | agent | seeds | each seed's final return | mean late rise | largest (seed) | curves |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for (env, agent), runs in sorted(finals.items()):
@@ -244,7 +245,7 @@ def _seed_table(finals: dict[tuple[str, str], list[dict]]) -> list[str]:
         rise = f"{statistics.mean(r['late_rise'] for r in known):+.3f}" if known else "n/a"
         top = max(known, key=lambda r: r["late_rise"], default=None)
         largest = f"{top['late_rise']:+.3f} ({top['seed']})" if top else "n/a"
-        cell = curves([r["late_rise"] for r in runs])
+        cell = curves([r["late_rise"] for r in runs], climb=climb)
         lines.append(f"| {env} | {agent} | {len(runs)} | {seeds} | {rise} | {largest} | {cell} |")
     return [*lines, ""]
 

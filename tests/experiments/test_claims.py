@@ -77,8 +77,20 @@ def test_a_real_difference_is_found_and_level_says_what_it_could_have_found():
 def test_a_plateau_is_a_rise_within_noise_of_zero():
     assert claims.plateaued([0.002, -0.003, 0.001, 0.0, 0.004])
     assert not claims.plateaued([0.12, 0.08, 0.15, 0.1, 0.2])
-    assert claims.plateaued([0.3, -0.3, 0.25, -0.2, 0.0])  # noisy, not rising beyond its own noise
+    assert claims.plateaued([0.15, -0.15, 0.1, -0.1, 0.0])  # noisy, not rising beyond its own noise
     assert not claims.plateaued([])
+
+
+def test_one_seed_still_climbing_keeps_its_cell_rising():
+    # ELSLLM's DoorKey-6x6 at 3 seeds: seed 0 found the task late (+0.55), within 2 SE of zero
+    assert not claims.plateaued([0.549, 0.0, -0.004])
+    # PPO's KeyCorridorS3R1: a collapsed seed (-0.95) does not average away a climbing one (+0.48)
+    assert not claims.plateaued([0.477, -0.946, 0.0, 0.001, -0.002, 0.0, 0.003, 0.0, 0.001, 0.002])
+    assert claims.plateaued([0.19, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # below the bound: the mean decides
+    # the bound scales with the task's success threshold: Procgen's 5 gives 1.25
+    assert claims.climb_bound(5.0) == 1.25
+    assert claims.plateaued([1.0, -1.0, 0.5], climb=claims.climb_bound(5.0))
+    assert not claims.plateaued([1.0, -1.0, 0.5])
 
 
 def test_the_claims_read_their_families_verdicts():
