@@ -13,9 +13,10 @@ from dataclasses import dataclass, replace
 from elsllm_rl.analysis.statistics import detectable_difference, holm, permutation_test
 
 __all__ = [
-    "ALPHA", "CLIMB_FRACTION", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison", "against_paper", "all_ahead",
-    "best_or_on_par", "climb_bound", "compare", "curves", "dtqn_reproduced", "helm_inferior", "in_family", "long_tasks_unconverged",
-    "lowest_first", "mixed_against", "plateaued", "pretraining_helps", "seeds_for_family",
+    "ALPHA", "CLIMB_FRACTION", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison",
+    "against_paper", "all_ahead", "best_or_on_par", "climb_bound", "compare", "curves", "dtqn_reproduced",
+    "helm_inferior", "in_family", "long_tasks_unconverged", "lowest_first", "mixed_against", "plateaued",
+    "pretraining_helps", "seeds_for_family",
 ]
 
 #: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's

@@ -381,8 +381,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "(*still rising at N frames*: "
               "the mean return of a cell's last 20% of frames above the 20% before by more than the margin and "
               "twice its standard error, or one seed's by more than a quarter of the success threshold, "
-              f"{climb_bound():g} on MiniGrid: a seed that found the task late). The rule's false-call rate is measured on simulated agents at the "
-              "spreads of these runs (`tests/experiments/test_claims.py`)."), ""]
+              f"{climb_bound():g} on MiniGrid: a seed that found the task late). The rule's false-call rate is "
+              "measured on simulated agents at the spreads of these runs (`tests/experiments/test_claims.py`)."), ""]
     lines += ["| experiment | frames per run here | the paper's | seeds a cell (the plan) | results |",
               "| --- | --- | --- | --- | --- |"]
 
