@@ -29,6 +29,7 @@ import sys
 from elsllm_rl.experiments.plan import plan_table
 from elsllm_rl.experiments.reproduce import folders, reproduce, resolve_only
 from elsllm_rl.experiments.specs import BUDGETS, PAPER_CLAIMS
+from elsllm_rl.run import check_overrides
 
 
 def main(argv: list[str]) -> int:
@@ -52,8 +53,11 @@ def main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.INFO, format="[reproduce] %(message)s")
     try:
         only = resolve_only(args.only)
+        check_overrides(args.overrides)
     except ValueError as err:
-        parser.error(str(err))
+        hint = " (--only takes one comma-separated list: --only fig6rgb,pretraining)" if any(
+            "=" not in o for o in args.overrides) else ""
+        parser.error(f"{err}{hint}")
     if args.jobs < 1:
         parser.error(f"--jobs must be at least 1, got {args.jobs}")
     root, out, _ = folders(args.budget, args.root, args.out)

@@ -25,7 +25,7 @@ from elsllm_rl.experiments.specs import (
     task_seeds,
 )
 from elsllm_rl.experiments.study import grid_jobs, report_study
-from elsllm_rl.run import RunDir
+from elsllm_rl.run import RunDir, check_overrides
 
 __all__ = ["experiment_jobs", "folders", "random_policy_returns", "report_experiments", "reproduce", "resolve_only",
            "value_error_table"]
@@ -183,7 +183,11 @@ def reproduce(budget: str, only: list[str] = PAPER_CLAIMS, root: pathlib.Path | 
               out: pathlib.Path | None = None, parallel: int = 2, extra: list[str] = (), report_only: bool = False,
               episodes: int | None = None, in_process: bool = False) -> int:
     """Runs (resumably) and reports the named experiments at ``budget``; returns the exit
-    code. Folders: :func:`folders`; ``in_process``: see :func:`~elsllm_rl.experiments.jobs.run_jobs`."""
+    code. Folders: :func:`folders`; ``in_process``: see :func:`~elsllm_rl.experiments.jobs.run_jobs`.
+    A malformed or unknown override in ``extra`` raises ``ValueError`` before anything runs."""
+    check_overrides(extra)
+    if report_only and extra:
+        logger.warning("--report-only trains nothing: the run overrides %s are not used", " ".join(extra))
     root, out, report = folders(budget, root, out)
     if not report_only:
         jobs = experiment_jobs(budget, only, root, out, parallel, list(extra))

@@ -5,6 +5,7 @@ from elsllm_rl.run.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_chec
 from elsllm_rl.run.config import (
     RUN_ONLY_KEYS,
     ConfigMismatchError,
+    check_overrides,
     config_dir,
     default_config,
     load_config,
@@ -17,6 +18,6 @@ from elsllm_rl.run.run_dir import RunDir, run_name
 
 __all__ = [
     "CHECKPOINT_NAME", "METRIC_COLUMNS", "RUN_ONLY_KEYS", "ConfigMismatchError", "EpisodeLog", "RunDir", "agent_name",
-    "config_dir", "default_config", "finished_episodes", "load_checkpoint", "load_config", "plot_runs", "read_metrics",
-    "read_yaml", "run_episodes", "run_name", "save_checkpoint",
+    "check_overrides", "config_dir", "default_config", "finished_episodes", "load_checkpoint", "load_config",
+    "plot_runs", "read_metrics", "read_yaml", "run_episodes", "run_name", "save_checkpoint",
 ]

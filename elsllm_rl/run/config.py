@@ -27,6 +27,7 @@ __all__ = [
     "RUN_ONLY_KEYS",
     "SETTINGS",
     "ConfigMismatchError",
+    "check_overrides",
     "config_dir",
     "config_fingerprint",
     "default_config",
@@ -171,6 +172,22 @@ def _parse_overrides(overrides: Sequence[str], known: dict) -> dict:
             raise ValueError(f"unknown config key {key!r}; known keys: {', '.join(sorted(known))}")
         parsed[key] = _parse_value(key, text, known[key])
     return normalise_legacy(parsed)
+
+
+def check_overrides(overrides: Sequence[str], config_dir: str | pathlib.Path | None = None) -> dict:
+    """The ``key=value`` ``overrides`` parsed against the known keys, before anything runs: a
+    word without ``=``, an unknown key or a value of the wrong kind raises ``ValueError``
+    naming it (what :func:`load_config` would raise in each run, once).
+
+    Examples:
+        >>> check_overrides(["threads=1", "env_options={obs_mode: symbolic}"])
+        {'threads': 1, 'env_options': {'obs_mode': 'symbolic'}}
+        >>> check_overrides(["pretraining"])
+        Traceback (most recent call last):
+        ...
+        ValueError: argument 'pretraining' is not key=value (for example agent=ppo env=Unlock seed=1)
+    """
+    return _parse_overrides(overrides, default_config(config_dir))
 
 
 def load_config(overrides: Sequence[str] = (), config_dir: str | pathlib.Path | None = None) -> dict:

@@ -7,7 +7,7 @@ import shutil
 import pytest
 import yaml
 
-from elsllm_rl.run import ConfigMismatchError, config_dir, default_config, load_config
+from elsllm_rl.run import ConfigMismatchError, check_overrides, config_dir, default_config, load_config
 from elsllm_rl.run.config import normalise_legacy, read_yaml, tuned_settings
 from elsllm_rl.training import train
 
@@ -82,3 +82,11 @@ def test_read_yaml_gives_a_fresh_copy_and_sees_an_edited_file(tmp_path):
     (tmp_path / "a.yaml").write_text("lr: 0.0025\n")
     assert read_yaml("a.yaml", tmp_path) == {"lr": 0.0025}
     assert read_yaml("missing.yaml", tmp_path) == {} and read_yaml("a.yaml", tmp_path / "nowhere") == {}
+
+
+def test_overrides_are_checked_before_anything_runs():
+    assert check_overrides(["threads=1", "seed=3"]) == {"threads": 1, "seed": 3}
+    with pytest.raises(ValueError, match="'fig6rgb' is not key=value"):
+        check_overrides(["fig6rgb"])
+    with pytest.raises(ValueError, match="unknown config key 'tread'"):
+        check_overrides(["tread=1"])
