@@ -89,6 +89,22 @@ def test_report_lists_each_seed_and_marks_rising_and_plateaued_cells(tmp_path):
     assert "| Unlock | helm | 2 | 0: 0.950, 1: 0.000 | +0.000 | +0.000 (0) | plateaued |" in table
 
 
+def test_one_seed_s_climb_is_read_against_the_task_s_success_threshold(tmp_path):
+    root = tmp_path / "runs"
+    for seed in range(3):  # seed 0 climbs to 4.0 (late rise +0.8), seeds 1 and 2 flat at 4.0
+        _fake_run(root, "ppo", "procgen:maze", seed, 4.0)
+        if seed:
+            path = root / f"ppo_procgen-maze_s{seed}" / "metrics.csv"
+            rows = path.read_text().splitlines()
+            path.write_text("\n".join(rows[:1] + [",".join([*r.split(",")[:2], "4.0", "20", "4.0", "4", "1", "2"])
+                                                  for r in rows[1:]]) + "\n")
+    row = "| procgen:maze | ppo | 3 | 0: 4.000, 1: 4.000, 2: 4.000 | +0.267 | +0.800 (0) |"
+    # within twice the seeds' standard error of zero; one seed's +0.8 is a quarter of the
+    # threshold's 5 (Procgen's) or less, but far above a quarter of MiniGrid's 0.8
+    assert f"{row} plateaued |" in report_study(root, tmp_path / "a", threshold=5.0).read_text()
+    assert f"{row} rising |" in report_study(root, tmp_path / "b", threshold=0.8).read_text()
+
+
 def test_report_aggregates_over_the_tasks_every_agent_has_run(tmp_path):
     root, out = tmp_path / "runs", tmp_path / "out"
     _fake_grid(root, ("DoorKey-5x5", "DoorKey-6x6"))
