@@ -313,11 +313,11 @@ _CONTROL_NAMES = {"elsllm_random_lm": "a random-weight LM", "elsllm_zero_belief"
 
 
 def _pretraining(title: str, finals, envs: list[str], rises, frames, probes: pathlib.Path | None,
-                 shown: str = "", threshold: float = 0.8) -> list[str]:
+                 shown: str = "", climb: float | None = None) -> list[str]:
     """"What pre-training buys": ELSLLM against each control per task (one family, Holm),
     a verdict per control, the probability of improvement across tasks, and the probe table
     of the LMs' beliefs where the probe studies are committed (``probes``, named ``shown``)."""
-    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames, climb_bound(threshold))
+    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames, climb)
     lines = [f"### {title}", "",
              ("Not a claim of the paper: its premise, that the pre-trained LM's knowledge makes the better belief, "
               "which no experiment of the paper isolates. ELSLLM (Figure 6's cells) against two controls at "
@@ -413,7 +413,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     def section(name, read=read_finals):
         return read(out / name, skip=frozenset(stale.get(name, {}))) if (out / name).is_dir() else {}
 
-    def curves(name):  # what the plateau rule reads: each run's late rise, each cell's frames
+    def plateau_inputs(name):  # what the plateau rule reads: runs' late rises, cells' frames, a seed's bound
         return {"rises": section(name, read_rises), "frames": section(name, read_frames),
                 "climb": climb_bound(EXPERIMENTS[name].threshold)}
 
@@ -421,7 +421,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         finals = section("fig6")
         envs = EXPERIMENTS["fig6"].envs[budget]
         base = ["ppo", "lstm_ppo", "dtqn", "helm"]
-        rows, v = _pairwise(finals, envs, "elsllm", base, **curves("fig6"))
+        rows, v = _pairwise(finals, envs, "elsllm", base, **plateau_inputs("fig6"))
         verdict, behind = best_or_on_par(v, envs, base)
         lines += _verdict_lines(
             "Figure 6: ELSLLM best or on par with the strongest baseline on every MiniGrid task",
@@ -434,7 +434,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             helm_inferior(helm_v, len(envs), ran=bool(with_helm)),
             ["ELSLLM vs HELM per task: " + ", ".join(e + " " + v[e]["helm"] for e in with_helm) + "."
              if with_helm else "ELSLLM vs HELM per task: not run."])
-        rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"], **curves("fig6"))
+        rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"], **plateau_inputs("fig6"))
         got = [vl[e]["ppo"] for e in envs if vl[e]["ppo"] in DECIDED]
         lines += _verdict_lines(
             "Figure 6: LSTM-PPO mixed against memory-free PPO",
@@ -452,7 +452,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         lines += _ahead_claim(
             section("fig5"), ["RandomMaze"], ["ppo", "lstm_ppo"],
             "Figure 5: ELSLLM ahead of PPO and LSTM-PPO on RandomMaze",
-            "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.", **curves("fig5"))
+            "ELSLLM shows consistent advantages across RandomMaze, Minigrid and Procgen Maze tasks.",
+            **plateau_inputs("fig5"))
     if "fig7" in claims:
         envs = EXPERIMENTS["fig7"].envs[budget]
         lines += _ahead_claim(
@@ -462,7 +463,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "the Caveflyer task.",
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
             note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.",
-            **curves("fig7"))
+            **plateau_inputs("fig7"))
         # the Caveflyer half of the claim has no threshold in the paper: the returns are shown, not judged
         lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets; a percentile interval "
                    "over 3 seeds covers about 75%, not 95%), beside the uniform-random policy's (over its episodes, "
@@ -482,7 +483,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "both ablations).",
             note="All three run at ELSLLM's tuning-sweep settings (the ablations were not swept: "
                  "`same_as: elsllm` in elsllm_rl/run/configs/tuned.yaml), so they differ only in the memory path.",
-            **curves("fig8"))
+            **plateau_inputs("fig8"))
         # the paper's Figure 8 is curves: how early each variant learns, beside the verdict's final return
         ablations = ["elsllm_train_input", "elsllm_train_llm"]
         rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ablations)
@@ -499,8 +500,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]
         finals, symbolic = section("fig6rgb"), section("fig6")
-        rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines, **curves("fig6rgb"))
-        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines, **curves("fig6"))
+        rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines, **plateau_inputs("fig6rgb"))
+        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines, **plateau_inputs("fig6"))
         lines += [
             "### The RGB partial view (not a claim of the paper: its own observation, issue 14)",
             "",
@@ -530,7 +531,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                 merged[read] = {**cells, **section(name, read)}
             lines += _pretraining(exp.title, merged[read_finals], exp.envs[budget], merged[read_rises],
                                   merged[read_frames], probes if name == "pretraining" else None,
-                                  os.path.relpath(probes, path.parent), exp.threshold)
+                                  os.path.relpath(probes, path.parent), climb_bound(exp.threshold))
     if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}
