@@ -15,6 +15,7 @@ from elsllm_rl.analysis import bootstrap_ci, late_rise, probability_of_improveme
 from elsllm_rl.experiments.claims import (
     ALPHA,
     DECIDED,
+    INCONCLUSIVE,
     MIN_SEEDS,
     PRACTICAL_MARGIN,
     Comparison,
@@ -268,14 +269,40 @@ def _means_rows(finals, envs: list[str], agents: list[str], floor: dict[str, lis
     return rows
 
 
+def by_budget_alone(budget: str, name: str) -> str | None:
+    """The verdict of an experiment whose plan at ``budget`` has fewer seeds a cell than a
+    comparison needs (:data:`MIN_SEEDS`): inconclusive by its budget alone, whatever its runs
+    show; ``None`` where the plan's seeds can decide it.
+
+    Examples:
+        >>> print(by_budget_alone("cpu", "fig7").replace(", at", ",\\n at"))
+        inconclusive by budget alone (3 seeds a cell, fewer than a comparison needs,
+         at 50,000 frames a run: 0.2% of the paper's 25,000,000)
+        >>> by_budget_alone("cpu", "fig8") is None
+        True
+    """
+    exp = EXPERIMENTS[name]
+    seeds = exp.seeds[budget]
+    if seeds >= MIN_SEEDS:
+        return None
+    env = exp.envs[budget][0]
+    here, paper = exp.frames_for(env, budget), exp.frames_for(env, "paper")
+    return (f"inconclusive by budget alone ({seeds} seeds a cell, fewer than a comparison needs, at {here:,} frames "
+            f"a run: {100 * here / paper:.2g}% of the paper's {paper:,})")
+
+
 def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
                  decisive: list[str] | None = None, note: str | None = None, rises=None, frames=None,
-                 climb=None) -> list[str]:
+                 climb=None, short_plan: str | None = None) -> list[str]:
     """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
-    verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table."""
+    verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table;
+    ``short_plan`` (:func:`by_budget_alone`) in place of a plain *inconclusive* where the plan's
+    seeds could not have decided it (runs with more seeds than the plan are judged as they come)."""
     rows, v = _pairwise(finals, envs, "elsllm", others, rises, frames, climb)
     got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
-    return _verdict_lines(title, claim, all_ahead(got), rows + (["", note] if note else []))
+    verdict = all_ahead(got)
+    return _verdict_lines(title, claim, short_plan if short_plan and verdict == INCONCLUSIVE else verdict,
+                          rows + (["", note] if note else []))
 
 
 def _table1(finals, envs) -> tuple[str, str, str, list[str]]:
@@ -463,7 +490,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "the Caveflyer task.",
             decisive=[e for e in envs if e in ("procgen:dodgeball", "procgen:miner")],
             note="Every agent runs at its MiniGrid sweep choice (`settings=tuned`); none was tuned on Procgen.",
-            **plateau_inputs("fig7"))
+            short_plan=by_budget_alone(budget, "fig7"), **plateau_inputs("fig7"))
         # the Caveflyer half of the claim has no threshold in the paper: the returns are shown, not judged
         lines += [("Each agent's final return (mean [95% CI] over seeds, seeds in brackets; a percentile interval "
                    "over 3 seeds covers about 75%, not 95%), beside the uniform-random policy's (over its episodes, "

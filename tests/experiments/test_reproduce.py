@@ -324,6 +324,23 @@ def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
     assert "| procgen:maze | not played | not run | not run | not run | not run |" in means
 
 
+def test_figure7_at_its_plan_s_three_seeds_is_inconclusive_by_budget_alone(tmp_path):
+    out = tmp_path / "out"
+    for env in specs.EXPERIMENTS["fig7"].envs["cpu"]:  # ELSLLM far ahead everywhere, at the plan's 3 seeds
+        for agent, value in {"elsllm": 9.0, "ppo": 1.0, "lstm_ppo": 1.0, "helm": 1.0}.items():
+            for seed in range(3):
+                run = out / "fig7" / f"{agent}_{env.replace(':', '-')}_s{seed}"
+                run.mkdir(parents=True)
+                (run / "summary.json").write_text(
+                    json.dumps({"env": env, "agent": agent, "final_return": value + 0.1 * seed}))
+    section = report.write_report("cpu", out, ["fig7"]).read_text().split("### Figure 7")[1].split("###")[0]
+    assert ("**Verdict: inconclusive by budget alone (3 seeds a cell, fewer than a comparison needs, at 50,000 "
+            "frames a run: 0.2% of the paper's 25,000,000).**") in section
+    assert "| procgen:miner | too few seeds (3 and 3; +8.000) |" in section
+    assert report.by_budget_alone("paper", "fig7") is None  # the paper's plan has seeds enough
+    assert report.by_budget_alone("cpu", "fig6") is None
+
+
 def test_the_random_policy_is_played_once_per_task_and_episode_count(tmp_path, monkeypatch):
     path = tmp_path / "fig7" / "random_policy.json"
     import torch
