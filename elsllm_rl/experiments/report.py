@@ -394,7 +394,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     prefix = "" if path.parent == out else f"{out.relative_to(path.parent)}/"
     lines = [f"# Reproducing the paper: verdicts at the `{budget}` budget", "",
              (f"Written by `recipes/reproduce.py --budget {budget}` from the runs reported beside it. A verdict is "
-              "*holds*, *does not hold* or *inconclusive at this budget*. Pairwise comparisons are of the final "
+              "*holds*, *does not hold* or *inconclusive at this budget* (*by budget alone* where the plan's seeds "
+              "a cell are fewer than a comparison needs). Pairwise comparisons are of the final "
               "return (mean over the episodes of each run's last 20,480 frames) over seeds, by an exact permutation "
               f"test of the difference of the means: *ahead*/*behind* when its p is below {ALPHA} after Holm's "
               "adjustment over the claim's family of comparisons (so the chance of any false call in a claim stays "
