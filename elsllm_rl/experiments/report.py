@@ -75,6 +75,32 @@ def stale_runs(results: pathlib.Path, name: str, budget: str) -> dict[str, dict]
     return out
 
 
+def short_runs(results: pathlib.Path, name: str, budget: str) -> dict[str, tuple[int, int]]:
+    """The runs under ``results`` (experiment ``name``) that ended short of the frames the plan
+    gives their cell today (a task whose budget was since extended, as FourRooms' 600k runs
+    under its 2,048,000): their directory name -> ``(frames run, frames planned)``. A cell's
+    verdict reads only runs at its plan's frames, never a mix of budgets; the shorter runs stay
+    in the study's tables, described, and out of every verdict.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> short_runs(pathlib.Path(tempfile.mkdtemp()), "fig6", "cpu")
+        {}
+    """
+    exp = EXPERIMENTS.get(name)
+    if exp is None:
+        return {}
+    out = {}
+    for path in _summaries(results):
+        s = json.loads(path.read_text())
+        if s.get("env") not in exp.envs[budget] or "frames" not in s:  # no frames written: it cannot be checked
+            continue
+        planned = exp.frames_for(s["env"], budget, s.get("agent"))
+        if int(s.get("frames", 0)) < planned:
+            out[path.parent.name] = (int(s.get("frames", 0)), planned)
+    return out
+
+
 def _summaries(results: pathlib.Path, skip=frozenset()):
     for path in sorted(results.glob("*/summary.json")):
         if path.parent.name not in skip:
@@ -438,8 +464,22 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                    "since changed): " + "; ".join(f"{name} {cell} seeds {', '.join(seeds)} ({', '.join(what)})"
                                                   for (name, cell, what), seeds in sorted(cells.items())) + "."), ""]
 
+    short = {name: short_runs(out / name, name, budget) for name in EXPERIMENTS if (out / name).is_dir()}
+    by_cell: dict[tuple[str, str, int, int], list[str]] = {}
+    for name, runs in short.items():
+        for run, (ran, planned) in runs.items():
+            if run not in stale.get(name, {}):
+                by_cell.setdefault((name, run.rsplit("_s", 1)[0], ran, planned), []).append(run.rsplit("_s", 1)[1])
+    if by_cell:
+        lines += [("Left out of every verdict, as shorter than the plan's frames for their cell today (a verdict "
+                   "never mixes budgets; they stay in the study's tables): "
+                   + "; ".join(f"{name} {cell} seeds {', '.join(sorted(seeds, key=int))} ({ran:,} frames; the plan's "
+                               f"{planned:,})" for (name, cell, ran, planned), seeds in sorted(by_cell.items())) + "."),
+                  ""]
+    left_out = {name: frozenset(stale.get(name, {})) | frozenset(short.get(name, {})) for name in short}
+
     def section(name, read=read_finals):
-        return read(out / name, skip=frozenset(stale.get(name, {}))) if (out / name).is_dir() else {}
+        return read(out / name, skip=left_out.get(name, frozenset())) if (out / name).is_dir() else {}
 
     def plateau_inputs(name):  # what the plateau rule reads: runs' late rises, cells' frames, a seed's bound
         return {"rises": section(name, read_rises), "frames": section(name, read_frames),
@@ -470,7 +510,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             "underperforming on others.",
             mixed_against(got, len(envs)), rows_l)
         lines += _verdict_lines(*_table1(section("fig6", functools.partial(read_finals, greedy=True)), envs))
-        dtqn_runs = [json.loads(p.read_text()) for p in _summaries(out / "fig6", frozenset(stale.get("fig6", {})))]
+        dtqn_runs = [json.loads(p.read_text()) for p in _summaries(out / "fig6", left_out.get("fig6", frozenset()))]
         dtqn_runs = [r for r in dtqn_runs if r.get("agent") == "dtqn"]
         greedy = sum(1 for r in dtqn_runs if r.get("final_eval_episodes"))
         lines += [(f"DTQN's return is its greedy evaluation episodes' (epsilon 0, as its reference code scores it; "

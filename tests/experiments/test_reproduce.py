@@ -264,23 +264,24 @@ def test_what_pretraining_buys_sets_figure6s_elsllm_against_the_two_controls(tmp
 
 def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path):
     out = tmp_path / "out"
-    # every variant ends at 0.95; ELSLLM gets there after 1,000 frames, TrainLLM after 3,000
+    # every variant ends at 0.95; ELSLLM gets there after 100k frames, TrainLLM after 300k (runs at the plan's
+    # 400k frames: a verdict reads no run shorter than its cell's plan)
     first = {"elsllm": 1, "elsllm_train_input": 1, "elsllm_train_llm": 3}
     for agent, late in first.items():
         for seed in range(5):
             run = out / "fig8" / f"{agent}_Unlock_s{seed}"
             run.mkdir(parents=True)
             (run / "summary.json").write_text(
-                json.dumps({"env": "Unlock", "agent": agent, "frames": 4000, "final_return": 0.95})
+                json.dumps({"env": "Unlock", "agent": agent, "frames": 400_000, "final_return": 0.95})
             )
-            rows = [f"{i},{1000 * (i + 1)},100,{0.0 if i < late else 0.95 - 0.01 * seed},10,1,4" for i in range(4)]
+            rows = [f"{i},{100_000 * (i + 1)},100,{0.0 if i < late else 0.95 - 0.01 * seed},10,1,4" for i in range(4)]
             (run / "metrics.csv").write_text(
                 "iteration,frames,fps,episode_return,episode_length,success_rate,episodes\n" + "\n".join(rows) + "\n"
             )
     section = report.write_report("cpu", out, ["fig8"]).read_text().split("### Figure 8")[1]
     verdict_rows, auc_rows = section.split("The area under the return curve")
     # the verdict: the same final return as TrainInput; TrainLLM's curves still rise at the end
-    assert "| Unlock | level within ±" in verdict_rows and "| still rising at 4k (+0.000) |" in verdict_rows
+    assert "| Unlock | level within ±" in verdict_rows and "| still rising at 400k (+0.000) |" in verdict_rows
     assert "not part of the verdict" in auc_rows
     # the AUC: ELSLLM level with TrainInput (the same curve), ahead of TrainLLM (three quarters of its
     # curve at 0, against a quarter)
@@ -440,3 +441,32 @@ def test_a_level_cell_shows_a_p_below_001_to_three_decimals():
     small = report._cell(claims.Comparison("level", 0.006, 0.0016, 0.01, (7, 7)))
     assert small == "level within ±0.01 (+0.006, p 0.002)"
     assert report._cell(claims.Comparison("level", 0.006, 0.5, 0.01, (7, 7))) == "level within ±0.01 (+0.006, p 0.50)"
+
+
+def test_a_verdict_reads_only_runs_at_its_cells_planned_frames(tmp_path):
+    """FourRooms' plan is 2,048,000 frames at the cpu budget: its 600k runs stay out of every
+    verdict (named as shorter than the plan), and a cell never mixes the two budgets."""
+    out = tmp_path / "out"
+    planned = specs.EXPERIMENTS["fig6"].frames_for("FourRooms", "cpu", "elsllm")
+
+    def runs(agent, value, frames, seeds):
+        for seed in seeds:
+            run = out / "fig6" / f"{agent}_FourRooms_s{seed}"
+            run.mkdir(parents=True)
+            (run / "summary.json").write_text(json.dumps(
+                {"env": "FourRooms", "agent": agent, "seed": seed, "final_return": value, "frames": frames}))
+
+    runs("elsllm", 0.9, 600_064, range(3))  # short: far ahead, but at another budget
+    runs("ppo", 0.1, 600_064, range(3))
+    assert set(report.short_runs(out / "fig6", "fig6", "cpu")) == {f"{a}_FourRooms_s{s}" for a in ("elsllm", "ppo")
+                                                                   for s in range(3)}
+    text = report.write_report("cpu", out, ["fig6"]).read_text()
+    assert f"fig6 elsllm_FourRooms seeds 0, 1, 2 (600,064 frames; the plan's {planned:,})" in text
+    assert "| FourRooms | not run |" in text  # nothing at the plan's frames yet
+    runs("elsllm", 0.3, planned, range(3, 10))
+    runs("ppo", 0.3, planned, range(3, 10))
+    text = report.write_report("cpu", out, ["fig6"]).read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| FourRooms | level within"))
+    assert "(+0.000, p 1.00)" in row  # the 0.9-against-0.1 short runs are not in it
+    assert report.short_runs(out / "fig6", "fig6", "cpu").keys() == {f"{a}_FourRooms_s{s}" for a in ("elsllm", "ppo")
+                                                                      for s in range(3)}
