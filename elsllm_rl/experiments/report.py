@@ -218,9 +218,9 @@ def _comparisons(finals, envs, agent, others, rises=None, frames=None,
 
 
 def _pairwise(finals, envs, agent, others, rises=None, frames=None,
-              climb=None) -> tuple[list[str], dict[str, dict[str, str]]]:
+              climb=None, absent: str = "not run") -> tuple[list[str], dict[str, dict[str, str]]]:
     """The table of ``agent`` against ``others`` per task and each cell's verdict (``not run``
-    where a side has no runs)."""
+    where a side has no runs; ``absent`` the table's word for it)."""
     family = _comparisons(finals, envs, agent, others, rises, frames, climb)
     rows = ["| task | " + " | ".join(f"{agent} vs {o}" for o in others) + " |",
             "| --- | " + " | ".join("---" for _ in others) + " |"]
@@ -230,7 +230,7 @@ def _pairwise(finals, envs, agent, others, rises=None, frames=None,
         for o in others:
             c = family.get((env, o))
             verdicts.setdefault(env, {})[o] = c.verdict if c else "not run"
-            cells.append(_cell(c) if c else "not run")
+            cells.append(_cell(c) if c else absent)
         rows.append(f"| {env} | " + " | ".join(cells) + " |")
     return rows, verdicts
 
@@ -319,12 +319,12 @@ def by_budget_alone(budget: str, name: str) -> str | None:
 
 def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: str,
                  decisive: list[str] | None = None, note: str | None = None, rises=None, frames=None,
-                 climb=None, short_plan: str | None = None) -> list[str]:
+                 climb=None, short_plan: str | None = None, absent: str = "not run") -> list[str]:
     """A claim that ELSLLM is ahead of ``others``: the pairwise table over ``envs`` and the
     verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table;
     ``short_plan`` (:func:`by_budget_alone`) in place of a plain *inconclusive* where the plan's
     seeds could not have decided it (runs with more seeds than the plan are judged as they come)."""
-    rows, v = _pairwise(finals, envs, "elsllm", others, rises, frames, climb)
+    rows, v = _pairwise(finals, envs, "elsllm", others, rises, frames, climb, absent)
     got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
     verdict = all_ahead(got)
     return _verdict_lines(title, claim, short_plan if short_plan and verdict == INCONCLUSIVE else verdict,
@@ -366,11 +366,11 @@ _CONTROL_NAMES = {"elsllm_random_lm": "a random-weight LM", "elsllm_zero_belief"
 
 
 def _pretraining(title: str, finals, envs: list[str], rises, frames, probes: pathlib.Path | None,
-                 shown: str = "", climb: float | None = None) -> list[str]:
+                 shown: str = "", climb: float | None = None, absent: str = "not run") -> list[str]:
     """"What pre-training buys": ELSLLM against each control per task (one family, Holm),
     a verdict per control, the probability of improvement across tasks, and the probe table
     of the LMs' beliefs where the probe studies are committed (``probes``, named ``shown``)."""
-    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames, climb)
+    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames, climb, absent)
     lines = [f"### {title}", "",
              ("Not a claim of the paper: its premise, that the pre-trained LM's knowledge makes the better belief, "
               "which no experiment of the paper isolates. ELSLLM (Figure 6's cells) against two controls at "
@@ -441,7 +441,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "| --- | --- | --- | --- | --- |"]
 
     def fmt(d: dict[str, int]) -> str:
-        return ", ".join(sorted({f"{v:,}" for v in d.values()}))
+        return ", ".join(f"{v:,}" for v in sorted(set(d.values())))
 
     for name, exp in EXPERIMENTS.items():
         paper = {e: exp.frames_for(e, "paper") for e in exp.envs["paper"]}
@@ -481,9 +481,13 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     def section(name, read=read_finals):
         return read(out / name, skip=left_out.get(name, frozenset())) if (out / name).is_dir() else {}
 
+    def absent(*names):  # a table's word for a comparison without runs at the plan's frames and settings
+        left = any(short.get(n) or stale.get(n) for n in names)
+        return "not run (at the plan's frames and settings)" if left else "not run"
+
     def plateau_inputs(name):  # what the plateau rule reads: runs' late rises, cells' frames, a seed's bound
         return {"rises": section(name, read_rises), "frames": section(name, read_frames),
-                "climb": climb_bound(EXPERIMENTS[name].threshold)}
+                "climb": climb_bound(EXPERIMENTS[name].threshold), "absent": absent(name)}
 
     if "fig6" in claims or "table1" in claims:
         finals = section("fig6")
@@ -599,7 +603,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                 merged[read] = {**cells, **section(name, read)}
             lines += _pretraining(exp.title, merged[read_finals], exp.envs[budget], merged[read_rises],
                                   merged[read_frames], probes if name == "pretraining" else None,
-                                  os.path.relpath(probes, path.parent), climb_bound(exp.threshold))
+                                  os.path.relpath(probes, path.parent), climb_bound(exp.threshold), absent(base, name))
     if "table2" in claims:
         table_path = out / "table2" / "value_error.json"
         table = json.loads(table_path.read_text()) if table_path.is_file() else {}

@@ -106,10 +106,14 @@ class Experiment:
 
 
 _RGB_TASKS = ["DoorKey-5x5", "Unlock", "RedBlueDoors-6x6"]
-#: tasks whose every curve still rose at the end of its cpu-budget runs (issue 46: no agent
-#: above 40% success on FourRooms at 600k frames): their cpu budget is extended toward the
-#: paper's (4.1M) until they plateau, half of it first
-EXTENDED = {"FourRooms": 1000 * EPOCH}
+#: tasks whose curves still rose at the end of their cpu-budget runs (issue 46), extended toward
+#: the paper's budget until they plateau: FourRooms (no agent above 40% success at 600k frames)
+#: to half the paper's 4.1M; and, doubled, the five where a cell a verdict needs kept a seed that
+#: found the task late (a rise above 0.2, which no number of added seeds undoes) or crept up on
+#: every seed at 300k / 600k (docs/results/README.md, "More seeds at today's frames")
+EXTENDED = {"FourRooms": 1000 * EPOCH, **{env: 600_000 for env in ("DoorKey-6x6", "Dynamic-Obstacles-Random-6x6",
+                                                                     "KeyCorridorS3R1")},
+            **{env: 1_200_000 for env in ("RedBlueDoors-6x6", "Unlock")}}
 #: Figure 6's frames at the cpu budget (and those of the experiments set against its cells)
 CPU_FRAMES = {**by_task(MINIGRID, 600_000, 300_000), **EXTENDED}
 EXPERIMENTS = {

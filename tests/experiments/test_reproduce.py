@@ -66,8 +66,10 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     fig6 = 7 * 5 * 7 + 4 * 4 * (10 - 7)
     assert len(runs) == 3 * 5 + fig6 + 4 * 4 * 3 + 3 * 5
     frames = {(exp, env, agent): f for exp, env, agent, _, f in runs}
-    assert frames[("fig6", "Unlock", "elsllm")] == 600_000 and frames[("fig6", "DoorKey-5x5", "ppo")] == 300_000
-    assert frames[("fig6", "Unlock", "dtqn")] == 300_000  # half at the cpu budget
+    # the tasks whose curves rose at 300k / 600k doubled (issue 46, item 4), DoorKey-5x5 kept
+    assert frames[("fig6", "Unlock", "elsllm")] == 1_200_000 and frames[("fig6", "DoorKey-5x5", "ppo")] == 300_000
+    assert frames[("fig6", "KeyCorridorS3R1", "helm")] == 600_000 and frames[("fig6", "FourRooms", "ppo")] == 2_048_000
+    assert frames[("fig6", "Unlock", "dtqn")] == 600_000  # half at the cpu budget
     assert {f for (exp, *_), f in frames.items() if exp == "fig7"} == {50_000}
     paper = {(exp, env, agent): f for exp, env, agent, _, f in plan.plan("paper", ["fig6", "fig7"])}
     assert paper[("fig6", "FourRooms", "ppo")] == 2000 * 2048 and paper[("fig6", "DoorKey-6x6", "ppo")] == 1000 * 2048
@@ -462,7 +464,7 @@ def test_a_verdict_reads_only_runs_at_its_cells_planned_frames(tmp_path):
                                                                    for s in range(3)}
     text = report.write_report("cpu", out, ["fig6"]).read_text()
     assert f"fig6 elsllm_FourRooms seeds 0, 1, 2 (600,064 frames; the plan's {planned:,})" in text
-    assert "| FourRooms | not run |" in text  # nothing at the plan's frames yet
+    assert "| FourRooms | not run (at the plan's frames and settings) |" in text  # nothing at the plan's frames yet
     runs("elsllm", 0.3, planned, range(3, 10))
     runs("ppo", 0.3, planned, range(3, 10))
     text = report.write_report("cpu", out, ["fig6"]).read_text()
