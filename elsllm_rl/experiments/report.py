@@ -403,6 +403,22 @@ def _pretraining(title: str, finals, envs: list[str], rises, frames, probes: pat
     return lines
 
 
+def _short_evaluations(folder: pathlib.Path, planned: int) -> list[str]:
+    """Table 2's note on the committed evaluations of runs shorter than the plan's frames: kept
+    under ``folder``, left out of the table (it reads one budget)."""
+    short: dict[tuple[str, int], list[str]] = {}
+    for path in sorted(folder.glob("*_Unlock_s*.json")):
+        figures = json.loads(path.read_text())
+        ran = int(figures.get("frames", 0))
+        if ran < planned:
+            short.setdefault((figures.get("agent", "?"), ran), []).append(str(figures.get("seed")))
+    if not short:
+        return []
+    return ["", "Left out, as evaluations of runs shorter than the plan's " + f"{planned:,} frames (kept under "
+            "`table2/`): " + "; ".join(f"{a} seeds {', '.join(seeds)} ({ran:,} frames)"
+                                      for (a, ran), seeds in sorted(short.items())) + "."]
+
+
 def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.Path | None = None,
                  probes: pathlib.Path | None = None) -> pathlib.Path:
     """REPORT.md (at ``path``, default ``out/REPORT.md``): a verdict per claim of the paper,
@@ -638,6 +654,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
                 "",
                 f"Order here (lowest first): {', '.join(order_here) or 'n/a'}; "
                 f"the paper's: {', '.join(order_paper)}.",
+                *_short_evaluations(out / "table2", EXPERIMENTS["fig6"].frames_for("Unlock", budget)),
             ],
         )
     # whole or not at all: two reproduce commands (fig7 and fig8 in two shells) may write it at once

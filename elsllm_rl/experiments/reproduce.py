@@ -82,7 +82,8 @@ def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episod
     A run already evaluated there (same frames) is not evaluated again, and a committed
     evaluation whose checkpoint this machine lacks (run directories stay out of git) still
     counts: the table is rebuilt from ``out/table2``, so a report on another machine loses
-    nothing. Returns the table."""
+    nothing; an evaluation of a run shorter than the plan's frames is kept there and left out.
+    Returns the table."""
     frames = EXPERIMENTS["fig6"].frames_for("Unlock", budget)
     target_dir = out / "table2"
     target_dir.mkdir(parents=True, exist_ok=True)
@@ -102,7 +103,9 @@ def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episod
         evaluated = {}
         for path in sorted(target_dir.glob(f"{agent}_Unlock_s*.json")):
             figures = json.loads(path.read_text())
-            if "episode_mse" in (figures.get("value_error") or {}):
+            # a run evaluated at fewer frames than the plan's (Unlock's before its budget doubled) is not
+            # pooled with the plan's: Table 2 reads one budget, as every verdict does
+            if "episode_mse" in (figures.get("value_error") or {}) and int(figures.get("frames", 0)) >= frames:
                 evaluated[int(figures["seed"])] = figures
         if evaluated:
             seeds = sorted(evaluated)

@@ -419,6 +419,8 @@ def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_c
         return evaluation(1, 0.03)
 
     monkeypatch.setattr(reproduce, "evaluate_run", evaluate)
+    # seed 3 was evaluated at an earlier, shorter plan: kept, and not pooled with the plan's frames
+    (out / "table2" / "ppo_Unlock_s3.json").write_text(json.dumps({**evaluation(3, 0.5), "frames": frames // 2}))
     reproduce.value_error_table("cpu", root, out, episodes=2)
     reproduce.value_error_table("cpu", root, out, episodes=2)  # already evaluated: not again
     assert calls == [(str(root / "fig6" / "ppo_Unlock_s1"), 2, True, True)]
@@ -427,6 +429,8 @@ def test_table2_pools_every_seed_and_keeps_committed_evaluations_without_their_c
     assert ppo["mse"] == pytest.approx(0.02) and ppo["states"] == 40
     text = report.write_report("cpu", out, ["table2"]).read_text()
     assert "| ppo | 0.0200 [" in text and "s0 0.0100, s1 0.0300" in text
+    assert f"shorter than the plan's {frames:,} frames (kept under `table2/`): ppo seeds 3 ({frames // 2:,} frames)" \
+        in text
 
 
 def test_table1_reads_dtqns_greedy_evaluations_where_a_run_has_them(tmp_path):
