@@ -452,7 +452,9 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "the mean return of a cell's last 20% of frames above the 20% before by more than the margin and "
               "twice its standard error, or one seed's by more than a quarter of the success threshold, "
               f"{climb_bound():g} on MiniGrid: a seed that found the task late). The rule's false-call rate is "
-              "measured on simulated agents at the spreads of these runs (`tests/experiments/test_claims.py`)."), ""]
+              "measured on simulated agents at the spreads of these runs (`tests/experiments/test_claims.py`). A "
+              "verdict reads only the runs at its cell's planned frames, never a mix of budgets (runs shorter than "
+              "the plan, and stale ones, are listed below and left out)."), ""]
     lines += ["| experiment | frames per run here | the paper's | seeds a cell (the plan) | results |",
               "| --- | --- | --- | --- | --- |"]
 
