@@ -150,9 +150,15 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
         mean = f"{statistics.mean(hits) / 1000:.0f}k" if hits else "never"
         return f"{mean} ({len(hits)}/{len(runs)})"
 
+    def frames_of(runs):  # a cell whose runs ran different budgets says so: no verdict mixes them
+        ran = sorted({int(r["frames"]) for r in runs})
+        if len(ran) == 1:
+            return str(ran[0])
+        return "mixed: " + ", ".join(f"{sum(int(r['frames']) == f for r in runs)} at {f}" for f in ran)
+
     for (env, agent), runs in sorted(finals.items()):
         lines.append(
-            f"| {env} | {agent} | {len(runs)} | {min(r['frames'] for r in runs)} | "
+            f"| {env} | {agent} | {len(runs)} | {frames_of(runs)} | "
             f"{fmt([r['final_return'] for r in runs])} | {ci([r['final_return'] for r in runs])} | "
             f"{fmt([r['final_episode_length'] for r in runs])} | "
             f"{fmt([r['final_success_rate'] for r in runs])} | {reached(runs)} |"

@@ -73,6 +73,9 @@ def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_impro
     # 12 runs of 9 x 3 s and one paused iteration counted at 5 x 3 s: 504 s (3.1 h with the pauses)
     assert "CPU time of these runs" in table and "total 0.1 CPU-hours" in table
     assert (out / "figure.png").is_file()
+    summary = json.loads((root / "ppo_Unlock_s2" / "summary.json").read_text())  # a run at twice the budget
+    (root / "ppo_Unlock_s2" / "summary.json").write_text(json.dumps({**summary, "frames": 40960}))
+    assert "| Unlock | ppo | 3 | mixed: 2 at 20480, 1 at 40960 |" in report_study(root, out).read_text()
 
 
 def test_report_lists_each_seed_and_marks_rising_and_plateaued_cells(tmp_path):
