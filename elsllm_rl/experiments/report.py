@@ -33,7 +33,7 @@ from elsllm_rl.experiments.claims import (
     mixed_against,
     pretraining_helps,
 )
-from elsllm_rl.experiments.jobs import Job, settled
+from elsllm_rl.experiments.jobs import Job, finished_in, settled
 from elsllm_rl.experiments.plan import run_overrides, tuned_agents
 from elsllm_rl.experiments.specs import (
     CONTROLS,
@@ -96,9 +96,31 @@ def short_runs(results: pathlib.Path, name: str, budget: str) -> dict[str, tuple
         if s.get("env") not in exp.envs[budget] or "frames" not in s:  # no frames written: it cannot be checked
             continue
         planned = exp.frames_for(s["env"], budget, s.get("agent"))
-        if int(s.get("frames", 0)) < planned:
-            out[path.parent.name] = (int(s.get("frames", 0)), planned)
+        if not finished_in(planned, path.parent):
+            out[path.parent.name] = (int(s["frames"]), planned)
     return out
+
+
+def _by_cell(runs: dict[str, dict[str, object]]) -> dict[tuple[str, str, object], list[str]]:
+    """``{experiment: {run name: why}}`` grouped by (experiment, cell, why): the cell's seeds,
+    in seed order, for REPORT.md's lines of runs left out of the verdicts.
+
+    Examples:
+        >>> _by_cell({"fig6": {"ppo_Unlock_s10": "short", "ppo_Unlock_s2": "short"}})
+        {('fig6', 'ppo_Unlock', 'short'): ['2', '10']}
+    """
+    cells: dict[tuple[str, str, object], list[str]] = {}
+    for name, found in runs.items():
+        for run, why in found.items():
+            cell, seed = run.rsplit("_s", 1)
+            cells.setdefault((name, cell, why), []).append(seed)
+    return {key: sorted(seeds, key=int) for key, seeds in sorted(cells.items())}
+
+
+def evaluated_at(figures: dict, planned: int) -> bool:
+    """Whether a Table 2 evaluation (``figures``, one run's JSON) is of a run at the plan's
+    ``planned`` frames: Table 2 pools only those, one budget as every verdict reads."""
+    return int(figures.get("frames", 0)) >= planned
 
 
 def _summaries(results: pathlib.Path, skip=frozenset()):
@@ -409,9 +431,9 @@ def _short_evaluations(folder: pathlib.Path, planned: int) -> list[str]:
     short: dict[tuple[str, int], list[str]] = {}
     for path in sorted(folder.glob("*_Unlock_s*.json")):
         figures = json.loads(path.read_text())
-        ran = int(figures.get("frames", 0))
-        if ran < planned:
-            short.setdefault((figures.get("agent", "?"), ran), []).append(str(figures.get("seed")))
+        if not evaluated_at(figures, planned):
+            key = (figures.get("agent", "?"), int(figures.get("frames", 0)))
+            short.setdefault(key, []).append(str(figures.get("seed")))
     if not short:
         return []
     return ["", "Left out, as evaluations of runs shorter than the plan's " + f"{planned:,} frames (kept under "
@@ -472,28 +494,21 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
     lines.append("")
 
     stale = {name: stale_runs(out / name, name, budget) for name in EXPERIMENTS if (out / name).is_dir()}
-    cells: dict[tuple[str, str, tuple], list[str]] = {}
-    for name, runs in stale.items():
-        for run, diff in runs.items():
-            what = tuple(f"{k} {a!r} -> {b!r}" for k, (a, b) in diff.items())
-            cells.setdefault((name, run.rsplit("_s", 1)[0], what), []).append(run.rsplit("_s", 1)[1])
+    cells = _by_cell({name: {run: tuple(f"{k} {a!r} -> {b!r}" for k, (a, b) in diff.items())
+                             for run, diff in runs.items()} for name, runs in stale.items()})
     if cells:
         lines += [("Left out of every verdict until they are rerun, as stale (trained with settings that have "
                    "since changed): " + "; ".join(f"{name} {cell} seeds {', '.join(seeds)} ({', '.join(what)})"
-                                                  for (name, cell, what), seeds in sorted(cells.items())) + "."), ""]
+                                                  for (name, cell, what), seeds in cells.items()) + "."), ""]
 
     short = {name: short_runs(out / name, name, budget) for name in EXPERIMENTS if (out / name).is_dir()}
-    by_cell: dict[tuple[str, str, int, int], list[str]] = {}
-    for name, runs in short.items():
-        for run, (ran, planned) in runs.items():
-            if run not in stale.get(name, {}):
-                by_cell.setdefault((name, run.rsplit("_s", 1)[0], ran, planned), []).append(run.rsplit("_s", 1)[1])
-    if by_cell:
+    cells = _by_cell({name: {run: ran for run, ran in runs.items() if run not in stale.get(name, {})}
+                      for name, runs in short.items()})
+    if cells:
         lines += [("Left out of every verdict, as shorter than the plan's frames for their cell today (a verdict "
                    "never mixes budgets; they stay in the study's tables): "
-                   + "; ".join(f"{name} {cell} seeds {', '.join(sorted(seeds, key=int))} ({ran:,} frames; the plan's "
-                               f"{planned:,})" for (name, cell, ran, planned), seeds in sorted(by_cell.items())) + "."),
-                  ""]
+                   + "; ".join(f"{name} {cell} seeds {', '.join(seeds)} ({ran:,} frames; the plan's {planned:,})"
+                               for (name, cell, (ran, planned)), seeds in cells.items()) + "."), ""]
     left_out = {name: frozenset(stale.get(name, {})) | frozenset(short.get(name, {})) for name in short}
 
     def section(name, read=read_finals):

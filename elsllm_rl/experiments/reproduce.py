@@ -12,7 +12,7 @@ from elsllm_rl.analysis.run_evaluation import evaluate_run
 from elsllm_rl.analysis.statistics import pool_value_errors
 from elsllm_rl.experiments.jobs import Job, finished_in, run_jobs
 from elsllm_rl.experiments.plan import RESULTS, run_overrides, tuned_agents
-from elsllm_rl.experiments.report import write_report
+from elsllm_rl.experiments.report import evaluated_at, write_report
 from elsllm_rl.experiments.specs import (
     BUDGETS,
     DERIVED,
@@ -103,9 +103,8 @@ def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episod
         evaluated = {}
         for path in sorted(target_dir.glob(f"{agent}_Unlock_s*.json")):
             figures = json.loads(path.read_text())
-            # a run evaluated at fewer frames than the plan's (Unlock's before its budget doubled) is not
-            # pooled with the plan's: Table 2 reads one budget, as every verdict does
-            if "episode_mse" in (figures.get("value_error") or {}) and int(figures.get("frames", 0)) >= frames:
+            # a run evaluated at fewer frames than the plan's (Unlock's before its budget doubled) is not pooled
+            if "episode_mse" in (figures.get("value_error") or {}) and evaluated_at(figures, frames):
                 evaluated[int(figures["seed"])] = figures
         if evaluated:
             seeds = sorted(evaluated)
