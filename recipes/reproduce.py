@@ -2,6 +2,7 @@
 
     .venv/bin/python recipes/reproduce.py --budget cpu --dry-run          # the plan: runs, hours; done and left
     .venv/bin/python recipes/reproduce.py --budget cpu --jobs 2           # run (resumable) and report
+    .venv/bin/python recipes/reproduce.py --budget cpu --jobs 2 --hours 3 # only the runs that end within 3 hours
     .venv/bin/python recipes/reproduce.py --budget cpu --report-only      # REPORT.md from the runs there
     .venv/bin/python recipes/reproduce.py --budget smoke --root /tmp/r --out /tmp/r/results   # CI: ~minutes
 
@@ -27,7 +28,7 @@ import logging
 import sys
 
 from elsllm_rl.experiments.plan import plan_table
-from elsllm_rl.experiments.reproduce import folders, reproduce, resolve_only
+from elsllm_rl.experiments.reproduce import experiment_jobs, folders, jobs_within, reproduce, resolve_only
 from elsllm_rl.experiments.specs import BUDGETS, PAPER_CLAIMS
 from elsllm_rl.run import check_overrides
 
@@ -48,6 +49,11 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--episodes", type=int, default=None, help="Table 2's sampled episodes (default 100; smoke 4)")
     parser.add_argument("--dry-run", action="store_true", help="print the plan and the estimated hours, run nothing")
     parser.add_argument("--report-only", action="store_true", help="write the reports from the runs there")
+    parser.add_argument(
+        "--hours", type=float, default=None,
+        help="start only the runs that --jobs lanes end within this many hours by the dry run's clock "
+        "(a machine held a fixed time: a run cut off there is lost); with --dry-run, say which",
+    )
     parser.add_argument("overrides", nargs="*", help="extra train overrides for every run (after --)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[reproduce] %(message)s")
@@ -60,12 +66,19 @@ def main(argv: list[str]) -> int:
         parser.error(f"{err}{hint}")
     if args.jobs < 1:
         parser.error(f"--jobs must be at least 1, got {args.jobs}")
+    if args.hours is not None and not args.hours > 0:
+        parser.error(f"--hours must be above 0, got {args.hours:g}")
     root, out, _ = folders(args.budget, args.root, args.out)
     lines, _ = plan_table(args.budget, only, args.jobs, root, out)
     print("\n".join(lines), flush=True)
     if args.dry_run:
+        if args.hours is not None:
+            _, fits = jobs_within(experiment_jobs(args.budget, only, root, out, args.jobs, args.overrides),
+                                  args.jobs, args.hours)
+            print("\n".join(fits), flush=True)
         return 0
-    return reproduce(args.budget, only, args.root, args.out, args.jobs, args.overrides, args.report_only, args.episodes)
+    return reproduce(args.budget, only, args.root, args.out, args.jobs, args.overrides, args.report_only,
+                     args.episodes, hours=args.hours)
 
 
 if __name__ == "__main__":

@@ -12,8 +12,21 @@ from elsllm_rl.experiments.specs import DERIVED, EPOCH, EXPERIMENTS, MINIGRID, S
 from elsllm_rl.run import RunDir, read_yaml
 from elsllm_rl.run.config import normalise_legacy
 
-__all__ = ["PROCGEN_FALLBACK_FPS", "RESULTS", "RGB_OVER_SYMBOLIC_FPS", "family", "grid_settings", "measured_fps",
-           "obs_mode_of", "plan", "plan_table", "run_overrides", "tuned_agents"]
+__all__ = [
+    "PROCGEN_FALLBACK_FPS",
+    "RESULTS",
+    "RGB_OVER_SYMBOLIC_FPS",
+    "RunClock",
+    "family",
+    "grid_settings",
+    "measured_fps",
+    "obs_mode_of",
+    "plan",
+    "plan_table",
+    "run_clock",
+    "run_overrides",
+    "tuned_agents",
+]
 
 #: where the committed results are (relative to the repository root, where the recipes run)
 RESULTS = pathlib.Path("docs") / "results"
@@ -72,6 +85,54 @@ def measured_fps(results: str | pathlib.Path = RESULTS) -> dict[tuple[str, str],
     return {k: statistics.median(v.get(True) or v[False]) for k, v in fps.items()}
 
 
+class RunClock:
+    """The dry run's clock: the frames/s a run of ``agent`` on ``env`` (at ``obs_mode``) is
+    expected to make on this machine, from the runs committed under ``results``
+    (:func:`measured_fps`). Where none of that agent and family is committed: the agent whose
+    settings it takes (``same_as``: the ablations, the controls), Procgen's fallback, the other
+    agents' RandomMaze/symbolic ratio, or the benchmark's RGB/symbolic ratio; the slowest
+    measured rate (100 frames/s with nothing committed) otherwise.
+
+    Examples:
+        >>> clock = RunClock({("ppo", "grid"): 1000.0})
+        >>> clock("ppo", "DoorKey-5x5", "symbolic"), round(clock("ppo", "DoorKey-5x5", "rgb"))
+        (1000.0, 274)
+        >>> clock.seconds("ppo", "DoorKey-5x5", "symbolic", 300_000)
+        300.0
+    """
+
+    def __init__(self, measured: dict[tuple[str, str], float]):
+        self.measured = measured
+        self.default = min(measured.values()) if measured else 100.0
+        self.same_as = {a: e["same_as"] for a, e in read_yaml("tuned.yaml").items()
+                        if isinstance(e, dict) and "same_as" in e}
+
+    def __call__(self, agent: str, env: str, obs_mode: str | None = None) -> float:
+        fps, fam = self.measured, family(env, obs_mode)
+        if (agent, fam) in fps:
+            return fps[(agent, fam)]
+        if (self.same_as.get(agent), fam) in fps:
+            return fps[(self.same_as[agent], fam)]
+        if fam == "procgen":
+            return PROCGEN_FALLBACK_FPS
+        symbolic = fps.get((agent, "grid"), self.default)
+        if fam == "randommaze":  # the other agents' RandomMaze/symbolic ratio, until one of its runs is committed
+            ratios = [v / fps[(a, "grid")] for (a, f), v in fps.items() if f == fam and (a, "grid") in fps]
+            return symbolic * statistics.median(ratios) if ratios else symbolic
+        if fam == "rgb":  # the slowest agent's ratio for an agent the benchmark has not measured
+            return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
+        return symbolic
+
+    def seconds(self, agent: str, env: str, obs_mode: str | None, frames: int) -> float:
+        """The expected seconds of a run of ``frames`` frames from frame 0."""
+        return frames / self(agent, env, obs_mode)
+
+
+def run_clock(results: str | pathlib.Path = RESULTS) -> RunClock:
+    """The dry run's clock of the runs committed under ``results``."""
+    return RunClock(measured_fps(results))
+
+
 def run_overrides(budget: str, name: str, agent: str, tuned: set[str], extra: list[str] = ()) -> list[str]:
     """The train overrides an experiment gives each of ``agent``'s runs at ``budget``: the
     experiment's own, the settings the grids give the agent (the sweep's where it has chosen
@@ -102,29 +163,8 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     Returns:
         The table's lines, and the estimated hours of the runs still to do.
     """
-    fps = measured_fps(results)
+    rate = run_clock(results)
     lines: list[str] = []
-    default = min(fps.values()) if fps else 100.0
-    # an agent that takes another's settings (the ablations, the controls) is clocked by that
-    # agent's runs until one of its own is committed: the controls cost what ELSLLM does or less
-    same_as = {a: e["same_as"] for a, e in read_yaml("tuned.yaml").items() if isinstance(e, dict) and "same_as" in e}
-
-    def rate(agent: str, env: str, exp: str) -> float:
-        fam = family(env, obs_mode_of(EXPERIMENTS[exp].overrides))
-        if (agent, fam) in fps:
-            return fps[(agent, fam)]
-        if (same_as.get(agent), fam) in fps:
-            return fps[(same_as[agent], fam)]
-        if fam == "procgen":
-            return PROCGEN_FALLBACK_FPS
-        symbolic = fps.get((agent, "grid"), default)
-        if fam == "randommaze":  # the other agents' RandomMaze/symbolic ratio, until one of its runs is committed
-            ratios = [v / fps[(a, "grid")] for (a, f), v in fps.items() if f == fam and (a, "grid") in fps]
-            return symbolic * statistics.median(ratios) if ratios else symbolic
-        if fam == "rgb":  # the slowest agent's ratio for an agent the benchmark has not measured
-            return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
-        return symbolic
-
     tuned = tuned_agents()
 
     def finished(exp: str, agent: str, env: str, seed: int, frames: int) -> bool:
@@ -144,13 +184,13 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     runs_left = 0
     for (exp, env, agent, frames), seeds in grouped.items():
         done = sum(finished(exp, agent, env, seed, frames) for seed in seeds)
-        hours = len(seeds) * frames / rate(agent, env, exp) / 3600
+        hours = len(seeds) * frames / rate(agent, env, obs_mode_of(EXPERIMENTS[exp].overrides)) / 3600
         total_s += hours * 3600
-        left_s += (len(seeds) - done) * frames / rate(agent, env, exp)
+        left_s += (len(seeds) - done) * frames / rate(agent, env, obs_mode_of(EXPERIMENTS[exp].overrides))
         runs_left += len(seeds) - done
         lines.append(f"{exp:<14} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
     hours = total_s / 3600
-    rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(fps.items()) if fam == "grid")
+    rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(rate.measured.items()) if fam == "grid")
     lines.append(
         f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
         f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median "

@@ -11,8 +11,9 @@ import torch
 from elsllm_rl.analysis.run_evaluation import evaluate_run
 from elsllm_rl.analysis.statistics import pool_value_errors
 from elsllm_rl.experiments.jobs import Job, finished_in, run_jobs
-from elsllm_rl.experiments.plan import RESULTS, run_overrides, tuned_agents
+from elsllm_rl.experiments.plan import RESULTS, obs_mode_of, run_clock, run_overrides, tuned_agents
 from elsllm_rl.experiments.report import evaluated_at, write_report
+from elsllm_rl.experiments.schedule import fit_in_hours
 from elsllm_rl.experiments.specs import (
     BUDGETS,
     DERIVED,
@@ -27,8 +28,8 @@ from elsllm_rl.experiments.specs import (
 from elsllm_rl.experiments.study import grid_jobs, report_study
 from elsllm_rl.run import RunDir, check_overrides
 
-__all__ = ["experiment_jobs", "folders", "random_policy_returns", "report_experiments", "reproduce", "resolve_only",
-           "value_error_table"]
+__all__ = ["experiment_jobs", "folders", "jobs_within", "random_policy_returns", "report_experiments", "reproduce",
+           "resolve_only", "value_error_table"]
 
 logger = logging.getLogger(__name__)
 
@@ -70,6 +71,38 @@ def experiment_jobs(budget: str, only: list[str], root: pathlib.Path, out: pathl
                     jobs += grid_jobs([env], [agent], [seed], exp.frames_for(env, budget, agent), root / name,
                                       run_overrides(budget, name, agent, tuned, extra), parallel, results=out / name)
     return jobs
+
+
+def jobs_within(jobs: list[Job], parallel: int, hours: float,
+                results: str | pathlib.Path = RESULTS) -> tuple[list[Job], list[str]]:
+    """The ``jobs`` that ``parallel`` at a time finish within ``hours`` by the dry run's clock
+    (:func:`~elsllm_rl.experiments.plan.run_clock` of the runs committed under ``results``;
+    a run under way counts whole), in their order; a job that would end later is left for a
+    later call (:func:`~elsllm_rl.experiments.schedule.fit_in_hours`). For a machine held a
+    fixed time whose run directories do not outlive it: a run cut off there is lost.
+
+    Returns:
+        The jobs to start, and lines saying what starts (with its expected end) and what waits.
+
+    Raises:
+        ValueError: ``hours`` not above 0.
+    """
+    clock = run_clock(results)
+
+    def seconds(job: Job) -> float:
+        return clock.seconds(job.setting("agent"), job.setting("env"), obs_mode_of(list(job.overrides)),
+                             int(job.setting("total_frames")))
+
+    fit = fit_in_hours(jobs, seconds, parallel, hours)
+    lines = [f"within {hours:g} hours at --jobs {parallel} (the committed runs' frames/s; a slower machine "
+             f"needs a margin): {len(fit.kept)} of {len(jobs)} runs start, {len(fit.left)} wait for a later call"]
+    lines += [f"  start {job.run.path} (ends at about {end:.1f} h)" for job, end in zip(fit.kept, fit.ends)]
+    waiting: dict[tuple[str, float], list[str]] = {}  # a cell's waiting seeds on one line
+    for job in fit.left:
+        waiting.setdefault((str(job.run.path.with_name(job.run.path.name.rsplit("_s", 1)[0])),
+                            round(seconds(job) / 3600, 1)), []).append(job.setting("seed"))
+    lines += [f"  wait  {cell} seeds {', '.join(seeds)} ({h:.1f} h each)" for (cell, h), seeds in waiting.items()]
+    return fit.kept, lines
 
 
 def value_error_table(budget: str, root: pathlib.Path, out: pathlib.Path, episodes: int) -> dict:
@@ -183,16 +216,21 @@ def folders(budget: str, root: str | pathlib.Path | None = None,
 
 def reproduce(budget: str, only: list[str] = PAPER_CLAIMS, root: pathlib.Path | None = None,
               out: pathlib.Path | None = None, parallel: int = 2, extra: list[str] = (), report_only: bool = False,
-              episodes: int | None = None, in_process: bool = False) -> int:
+              episodes: int | None = None, in_process: bool = False, hours: float | None = None) -> int:
     """Runs (resumably) and reports the named experiments at ``budget``; returns the exit
-    code. Folders: :func:`folders`; ``in_process``: see :func:`~elsllm_rl.experiments.jobs.run_jobs`.
-    A malformed or unknown override in ``extra`` raises ``ValueError`` before anything runs."""
+    code. Folders: :func:`folders`; ``in_process``: see :func:`~elsllm_rl.experiments.jobs.run_jobs`;
+    ``hours``: start only the runs that end within it (:func:`jobs_within`). A malformed or
+    unknown override in ``extra``, or ``hours`` not above 0, raises ``ValueError`` before
+    anything runs."""
     check_overrides(extra)
     if report_only and extra:
         logger.warning("--report-only trains nothing: the run overrides %s are not used", " ".join(extra))
     root, out, report = folders(budget, root, out)
     if not report_only:
         jobs = experiment_jobs(budget, only, root, out, parallel, list(extra))
+        if hours is not None:
+            jobs, lines = jobs_within(jobs, parallel, hours)
+            logger.info("\n".join(lines))
         code = run_jobs(jobs, parallel, tag="reproduce", in_process=in_process)
         if code:
             logger.error("a run failed (exit code %d); its study.log says why", code)

@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from elsllm_rl.experiments import claims, plan, report, reproduce, specs
+from elsllm_rl.experiments.jobs import Job
 from elsllm_rl.experiments.plan import plan_table
 from elsllm_rl.run import RunDir
 
@@ -476,3 +477,19 @@ def test_a_verdict_reads_only_runs_at_its_cells_planned_frames(tmp_path):
     assert "(+0.000, p 1.00)" in row  # the 0.9-against-0.1 short runs are not in it
     assert report.short_runs(out / "fig6", "fig6", "cpu").keys() == {f"{a}_FourRooms_s{s}" for a in ("elsllm", "ppo")
                                                                       for s in range(3)}
+
+
+def test_jobs_within_starts_what_ends_in_time_by_the_committed_clock_and_names_what_waits(tmp_path, monkeypatch):
+    monkeypatch.setattr(plan, "measured_fps", lambda results: {("ppo", "grid"): 1000.0, ("elsllm", "grid"): 250.0})
+    symbolic = ["env_options={obs_mode: symbolic}"]
+    jobs = [Job.of_grid(tmp_path, "elsllm", "Unlock", seed, 900_000, symbolic) for seed in (0, 1)]  # 1 h each
+    jobs += [Job.of_grid(tmp_path, "ppo", "Unlock", seed, 1_800_000, symbolic) for seed in (0, 1, 2)]  # 0.5 h each
+    kept, lines = reproduce.jobs_within(jobs, 2, 1.5)
+    assert [job.run.path.name for job in kept] == ["elsllm_Unlock_s0", "elsllm_Unlock_s1", "ppo_Unlock_s0",
+                                                   "ppo_Unlock_s1"]
+    assert lines[0].startswith("within 1.5 hours at --jobs 2") and "4 of 5 runs start, 1 wait" in lines[0]
+    assert f"start {tmp_path / 'ppo_Unlock_s1'} (ends at about 1.5 h)" in lines[4]
+    assert lines[-1] == f"  wait  {tmp_path / 'ppo_Unlock'} seeds 2 (0.5 h each)"
+    # the RGB view is clocked slower than the symbolic one (the benchmark's ratio): an hour's run no longer fits
+    rgb = Job.of_grid(tmp_path, "ppo", "Unlock", 0, 3_000_000, ["env_options={obs_mode: rgb}"])
+    assert reproduce.jobs_within([rgb], 1, 1.0)[0] == []

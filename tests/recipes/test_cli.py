@@ -47,6 +47,8 @@ def test_the_study_and_reproduce_recipes_name_a_bad_argument(tmp_path):
     assert bad.returncode == 2 and "agent 'sac' has no grid in the sweep file" in bad.stderr
     dry = _py("recipes/reproduce.py", "--budget", "cpu", "--only", "fig9")
     assert dry.returncode == 2 and "unknown experiment(s) fig9" in dry.stderr
+    limit = _py("recipes/reproduce.py", "--budget", "cpu", "--dry-run", "--hours", "0")
+    assert limit.returncode == 2 and "--hours must be above 0, got 0" in limit.stderr
     # a second experiment after a space is an override, not part of --only: named, not ignored
     two = _py("recipes/reproduce.py", "--budget", "cpu", "--report-only", "--only", "fig6rgb", "pretraining")
     assert two.returncode == 2 and "'pretraining' is not key=value" in two.stderr
