@@ -51,17 +51,6 @@ class Job:
                    (f"agent={agent}", f"env={env}", f"seed={seed}", f"total_frames={total_frames}",
                     *threads_per_job(parallel), *overrides))
 
-    def setting(self, key: str, default: str | None = None) -> str | None:
-        """The value its overrides give ``key`` (the last one wins, as in the config), as written.
-
-        Examples:
-            >>> job = Job.of_grid("runs", "ppo", "Unlock", 0, 1000, ["total_frames=2000"])
-            >>> job.setting("agent"), job.setting("total_frames"), job.setting("lr", "default")
-            ('ppo', '2000', 'default')
-        """
-        values = [o.split("=", 1)[1] for o in self.overrides if o.split("=", 1)[0] == key]
-        return values[-1] if values else default
-
     def arguments(self) -> list[str]:
         """Its train overrides: a new run in its directory, or the resumption of its checkpoint."""
         where = f"resume={self.run.path}" if self.run.has_checkpoint() else f"run_dir={self.run.path}"

@@ -163,7 +163,7 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     Returns:
         The table's lines, and the estimated hours of the runs still to do.
     """
-    rate = run_clock(results)
+    clock = run_clock(results)
     lines: list[str] = []
     tuned = tuned_agents()
 
@@ -184,13 +184,14 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     runs_left = 0
     for (exp, env, agent, frames), seeds in grouped.items():
         done = sum(finished(exp, agent, env, seed, frames) for seed in seeds)
-        hours = len(seeds) * frames / rate(agent, env, obs_mode_of(EXPERIMENTS[exp].overrides)) / 3600
-        total_s += hours * 3600
-        left_s += (len(seeds) - done) * frames / rate(agent, env, obs_mode_of(EXPERIMENTS[exp].overrides))
+        run_s = clock.seconds(agent, env, obs_mode_of(EXPERIMENTS[exp].overrides), frames)
+        hours = len(seeds) * run_s / 3600
+        total_s += len(seeds) * run_s
+        left_s += (len(seeds) - done) * run_s
         runs_left += len(seeds) - done
         lines.append(f"{exp:<14} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
     hours = total_s / 3600
-    rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(rate.measured.items()) if fam == "grid")
+    rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(clock.measured.items()) if fam == "grid")
     lines.append(
         f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
         f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median "

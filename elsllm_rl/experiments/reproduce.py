@@ -11,7 +11,7 @@ import torch
 from elsllm_rl.analysis.run_evaluation import evaluate_run
 from elsllm_rl.analysis.statistics import pool_value_errors
 from elsllm_rl.experiments.jobs import Job, finished_in, run_jobs
-from elsllm_rl.experiments.plan import RESULTS, obs_mode_of, run_clock, run_overrides, tuned_agents
+from elsllm_rl.experiments.plan import RESULTS, run_clock, run_overrides, tuned_agents
 from elsllm_rl.experiments.report import evaluated_at, write_report
 from elsllm_rl.experiments.schedule import fit_in_hours
 from elsllm_rl.experiments.specs import (
@@ -27,6 +27,7 @@ from elsllm_rl.experiments.specs import (
 )
 from elsllm_rl.experiments.study import grid_jobs, report_study
 from elsllm_rl.run import RunDir, check_overrides
+from elsllm_rl.run.run_dir import path_safe
 
 __all__ = ["experiment_jobs", "folders", "jobs_within", "random_policy_returns", "report_experiments", "reproduce",
            "resolve_only", "value_error_table"]
@@ -88,10 +89,12 @@ def jobs_within(jobs: list[Job], parallel: int, hours: float,
         ValueError: ``hours`` not above 0.
     """
     clock = run_clock(results)
+    configs = {job.run.path: check_overrides(list(job.overrides)) for job in jobs}  # agent, env, frames, view
 
     def seconds(job: Job) -> float:
-        return clock.seconds(job.setting("agent"), job.setting("env"), obs_mode_of(list(job.overrides)),
-                             int(job.setting("total_frames")))
+        cfg = configs[job.run.path]
+        return clock.seconds(cfg["agent"], cfg["env"], (cfg.get("env_options") or {}).get("obs_mode"),
+                             cfg["total_frames"])
 
     fit = fit_in_hours(jobs, seconds, parallel, hours)
     lines = [f"within {hours:g} hours at --jobs {parallel} (the committed runs' frames/s; a slower machine "
@@ -99,8 +102,9 @@ def jobs_within(jobs: list[Job], parallel: int, hours: float,
     lines += [f"  start {job.run.path} (ends at about {end:.1f} h)" for job, end in zip(fit.kept, fit.ends)]
     waiting: dict[tuple[str, float], list[str]] = {}  # a cell's waiting seeds on one line
     for job in fit.left:
-        waiting.setdefault((str(job.run.path.with_name(job.run.path.name.rsplit("_s", 1)[0])),
-                            round(seconds(job) / 3600, 1)), []).append(job.setting("seed"))
+        cfg = configs[job.run.path]
+        cell = job.run.path.parent / f"{cfg['agent']}_{path_safe(cfg['env'])}"
+        waiting.setdefault((str(cell), round(seconds(job) / 3600, 1)), []).append(str(cfg["seed"]))
     lines += [f"  wait  {cell} seeds {', '.join(seeds)} ({h:.1f} h each)" for (cell, h), seeds in waiting.items()]
     return fit.kept, lines
 
