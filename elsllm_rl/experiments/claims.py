@@ -13,10 +13,10 @@ from dataclasses import dataclass, replace
 from elsllm_rl.analysis.statistics import detectable_difference, holm, permutation_test
 
 __all__ = [
-    "ALPHA", "CLIMB_FRACTION", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "Comparison",
+    "ALPHA", "CLIMB_FRACTION", "DECIDED", "INCONCLUSIVE", "MIN_SEEDS", "PRACTICAL_MARGIN", "UNSETTLED", "Comparison",
     "against_paper", "all_ahead", "best_or_on_par", "climb_bound", "compare", "curves", "dtqn_reproduced",
     "helm_inferior", "in_family", "long_tasks_unconverged", "lowest_first", "mixed_against", "plateaued",
-    "pretraining_helps", "seeds_for_family",
+    "pretraining_helps", "seeds_for_family", "settled_together",
 ]
 
 #: the smallest difference of mean final returns read as ahead or behind: on MiniGrid's
@@ -29,15 +29,18 @@ ALPHA = 0.05
 #: the fewest seeds per agent a comparison is read from (an exact permutation test of 3
 #: against 3 can never go below p = 0.1; 5 against 5 reaches 0.008)
 MIN_SEEDS = 5
-#: the verdicts of `compare` that decide a comparison; "too few seeds", "still rising" and
-#: "no episode ended" do not
+#: the verdicts of `compare` that decide a comparison; "too few seeds", "still rising",
+#: "fell late" and "no episode ended" do not
 DECIDED = ("ahead", "behind", "level")
 #: a seed whose mean return over its last 20% of frames is above the 20% before by more than
 #: this fraction of the task's success threshold is still learning (it found the task's
 #: sequence late), whatever its cell's other seeds do: 0.2 on MiniGrid's 0-1 return, ten times
-#: the largest rise of a seed in the DoorKey-5x5 cells, where every run has plateaued
+#: the largest rise of a seed in the DoorKey-5x5 cells, where every run has plateaued; one that
+#: falls by more (a policy that collapsed after solving) has not plateaued either
 CLIMB_FRACTION = 0.25
 INCONCLUSIVE = "inconclusive at this budget"
+#: the verdict of `compare` on curves that have not plateaued, by the word of `curves`
+UNSETTLED = {"rising": "still rising", "falling": "fell late"}
 
 
 @dataclass(frozen=True)
@@ -45,14 +48,14 @@ class Comparison:
     """One agent's final returns against another's, by the project's rule (:func:`compare`).
 
     Attributes:
-        verdict: ``ahead``, ``behind``, ``level``, ``too few seeds``, ``still rising`` or
-            ``no episode ended``.
+        verdict: ``ahead``, ``behind``, ``level``, ``too few seeds``, ``still rising``,
+            ``fell late`` or ``no episode ended``.
         difference: mean of the first minus mean of the second.
         p: the permutation test's two-sided p (after Holm's adjustment once in a family).
         detectable: the difference the test finds 80% of the time at level ``ALPHA`` at
             these seeds and this spread (so *level* reads *level within ±detectable*).
         seeds: the two seed counts.
-        frames: the frames of the runs (for *still rising at N frames*).
+        frames: the frames of the runs (for *still rising at N frames*, *fell late at N frames*).
         spread: the pooled standard deviation of the seeds' returns.
         family: the comparisons of the claim it was read in (:func:`in_family`; 1 alone).
         needed: in a family, the seeds a side at which the exact test can reach Holm's
@@ -81,13 +84,14 @@ def _decide(difference: float, p: float, margin: float, alpha: float) -> str:
 
 
 def compare(a: list[float], b: list[float], margin: float = PRACTICAL_MARGIN, alpha: float = ALPHA,
-            rising: bool = False, frames: int | None = None, min_seeds: int = MIN_SEEDS) -> Comparison:
+            curve: str = "plateaued", frames: int | None = None, min_seeds: int = MIN_SEEDS) -> Comparison:
     """``a`` against ``b`` (final returns over seeds): *ahead* or *behind* when an exact
     permutation test of the difference of means gives p below ``alpha`` and the difference is
     at least ``margin``; *level* otherwise. Read inside a claim, the p-values of its family
     of comparisons are adjusted together (:func:`in_family`). Not decided: fewer than
-    ``min_seeds`` seeds on a side, or a curve still rising at the end (``rising``: no
-    final-return verdict on a rising curve).
+    ``min_seeds`` seeds on a side, or curves that have not plateaued (``curve``, the word of
+    :func:`curves` for the two cells together: ``rising`` gives *still rising*, ``falling``
+    *fell late*; no final-return verdict is drawn on a curve that has not settled).
 
     Why this test: it is exact under the null of two agents that learn alike whatever the
     shape of their returns (seeds that split between solving and failing make them bimodal,
@@ -110,8 +114,9 @@ def compare(a: list[float], b: list[float], margin: float = PRACTICAL_MARGIN, al
         return Comparison("too few seeds", difference, seeds=seeds, frames=frames)
     spread = math.sqrt(((len(a) - 1) * _var(a) + (len(b) - 1) * _var(b)) / max(len(a) + len(b) - 2, 1))
     detectable = max(detectable_difference(spread, len(a), len(b), alpha), margin)
-    if rising:
-        return Comparison("still rising", difference, seeds=seeds, detectable=detectable, frames=frames, spread=spread)
+    if curve in UNSETTLED:
+        return Comparison(UNSETTLED[curve], difference, seeds=seeds, detectable=detectable, frames=frames,
+                          spread=spread)
     p = permutation_test(a, b)
     return Comparison(_decide(difference, p, margin, alpha), difference, p, detectable, seeds, frames, spread)
 
@@ -189,38 +194,71 @@ def climb_bound(threshold: float = 0.8) -> float:
 def plateaued(rises: list[float], margin: float = PRACTICAL_MARGIN, climb: float | None = None) -> bool:
     """Whether a cell's curves have plateaued: ``rises`` holds each seed's mean return over the
     last 20% of its frames minus over the 20% before (:func:`elsllm_rl.analysis.late_rise`);
-    the cell has plateaued when their mean is at most the margin, or within twice its
-    standard error of zero, and no seed rises by more than ``climb`` (:func:`climb_bound`,
+    the cell has plateaued when their mean is within the margin of zero, or within twice its
+    standard error, and no seed rises or falls by more than ``climb`` (:func:`climb_bound`,
     MiniGrid's by default): one seed still climbing is not averaged away by the others' noise,
-    nor by a seed that collapsed.
+    nor is one whose policy collapsed at the end.
 
     Examples:
         >>> plateaued([0.001, -0.002, 0.0]), plateaued([0.15, 0.2, 0.1])
         (True, False)
         >>> plateaued([0.55, 0.0, -0.004])  # one seed found the task late: within 2 SE, still rising
         False
+        >>> plateaued([0.0, -0.95, 0.001])  # one seed collapsed after solving: its final return is a dip
+        False
     """
     rises = [x for x in rises if not math.isnan(x)]
     if not rises:
         return False
-    if max(rises) > (climb_bound() if climb is None else climb):
+    bound = climb_bound() if climb is None else climb
+    if max(abs(x) for x in rises) > bound:
         return False
     mean = statistics.mean(rises)
     se = math.sqrt(_var(rises) / len(rises))
-    return mean <= max(margin, 2 * se)
+    return abs(mean) <= max(margin, 2 * se)
 
 
 def curves(rises: list[float], margin: float = PRACTICAL_MARGIN, climb: float | None = None) -> str:
-    """A cell's curves in a word: ``plateaued`` or ``rising`` by :func:`plateaued`, or
-    ``unknown`` where no run's late rise is known (no metrics, or no episode in a window).
+    """A cell's curves in a word: ``plateaued`` by :func:`plateaued`; else ``rising`` (a seed
+    rising past ``climb``, or the cell's mean rise above zero, where no seed fell past it) or
+    ``falling`` (a seed fell past ``climb``, or the mean is below zero); ``unknown`` where no
+    run's late rise is known (no metrics, or no episode in a window). A seed that climbs past
+    the bound makes its cell ``rising`` whatever another seed did.
 
     Examples:
         >>> curves([0.001, -0.002]), curves([0.15, 0.2, 0.1]), curves([float("nan")])
         ('plateaued', 'rising', 'unknown')
+        >>> curves([0.0, -0.95, 0.001]), curves([0.48, -0.95, 0.0])
+        ('falling', 'rising')
     """
     if all(math.isnan(x) for x in rises):
         return "unknown"
-    return "plateaued" if plateaued(rises, margin, climb) else "rising"
+    if plateaued(rises, margin, climb):
+        return "plateaued"
+    known = [x for x in rises if not math.isnan(x)]
+    bound = climb_bound() if climb is None else climb
+    if max(known) > bound:
+        return "rising"
+    if min(known) < -bound:
+        return "falling"
+    return "rising" if statistics.mean(known) > 0 else "falling"
+
+
+def settled_together(a: str, b: str) -> str:
+    """The word of two cells' curves for a comparison of them (:func:`curves`' words): either
+    ``rising`` makes it ``rising``, else either ``falling`` makes it ``falling``; ``plateaued``
+    otherwise (``unknown`` curves decide as plateaued ones do).
+
+    Examples:
+        >>> settled_together("plateaued", "falling"), settled_together("falling", "rising")
+        ('falling', 'rising')
+        >>> settled_together("plateaued", "unknown")
+        'plateaued'
+    """
+    for word in ("rising", "falling"):
+        if word in (a, b):
+            return word
+    return "plateaued"
 
 
 def all_ahead(got: list[str]) -> str:

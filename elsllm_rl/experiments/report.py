@@ -18,6 +18,7 @@ from elsllm_rl.experiments.claims import (
     INCONCLUSIVE,
     MIN_SEEDS,
     PRACTICAL_MARGIN,
+    UNSETTLED,
     Comparison,
     against_paper,
     all_ahead,
@@ -32,6 +33,7 @@ from elsllm_rl.experiments.claims import (
     lowest_first,
     mixed_against,
     pretraining_helps,
+    settled_together,
 )
 from elsllm_rl.experiments.jobs import Job, finished_in, settled
 from elsllm_rl.experiments.plan import run_overrides, tuned_agents
@@ -198,7 +200,8 @@ def _seed_counts(budget: str, name: str) -> str:
 def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
     """A table cell of a :class:`~elsllm_rl.experiments.claims.Comparison`:
     ``ahead (+0.270, p 0.004)``, ``level within ±0.12 (+0.003, p 0.84)`` (``p 0.002`` below 0.01),
-    ``too few seeds (3 and 3; +0.030)``, ``still rising at 600k (+0.020)``."""
+    ``too few seeds (3 and 3; +0.030)``, ``still rising at 600k (+0.020)``,
+    ``fell late at 600k (-0.300)``."""
     word = (words or {}).get(c.verdict, c.verdict)
     if math.isnan(c.difference):
         return word
@@ -213,28 +216,30 @@ def _cell(c: Comparison, words: dict[str, str] | None = None) -> str:
                 f"{c.difference:+.3f})")
     if c.verdict == "too few seeds":
         return f"{word} ({c.seeds[0]} and {c.seeds[1]}; {c.difference:+.3f})"
-    if c.verdict == "still rising":
+    if c.verdict in UNSETTLED.values():
         return f"{word} at {(c.frames or 0) // 1000}k ({c.difference:+.3f})"
     return f"{word} ({c.difference:+.3f})"
 
 
-def _rising(rises: list[float] | None, climb: float | None = None) -> bool:
-    """A cell whose curves are known (its runs' metrics) and have not plateaued (a seed's
-    ``climb`` bound: :func:`~elsllm_rl.experiments.claims.climb_bound`)."""
-    return curves(rises or [], climb=climb) == "rising"
+def _curve(rises: list[float] | None, climb: float | None = None) -> str:
+    """A cell's curves in a word (:func:`~elsllm_rl.experiments.claims.curves`; a seed's
+    ``climb`` bound: :func:`~elsllm_rl.experiments.claims.climb_bound`); ``unknown`` where
+    its runs' metrics are not known."""
+    return curves(rises or [], climb=climb) if rises else "unknown"
 
 
 def _comparisons(finals, envs, agent, others, rises=None, frames=None,
                  climb=None) -> dict[tuple[str, str], Comparison]:
     """``agent`` against each of ``others`` on each task, as one family (Holm): a cell whose
-    curves still rise (``rises``, :func:`read_rises`; a seed's ``climb`` bound) decides nothing."""
+    curves have not plateaued (``rises``, :func:`read_rises`; a seed's ``climb`` bound)
+    decides nothing."""
     out = {}
     for env in envs:
         for o in others:
             if (env, agent) in finals and (env, o) in finals:
-                rising = rises is not None and (_rising(rises.get((env, agent)), climb)
-                                                or _rising(rises.get((env, o)), climb))
-                out[(env, o)] = compare(finals[(env, agent)], finals[(env, o)], rising=rising,
+                curve = "plateaued" if rises is None else settled_together(
+                    _curve(rises.get((env, agent)), climb), _curve(rises.get((env, o)), climb))
+                out[(env, o)] = compare(finals[(env, agent)], finals[(env, o)], curve=curve,
                                         frames=(frames or {}).get((env, agent)))
     return in_family(out)
 
@@ -473,7 +478,9 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
               "(*still rising at N frames*: "
               "the mean return of a cell's last 20% of frames above the 20% before by more than the margin and "
               "twice its standard error, or one seed's by more than a quarter of the success threshold, "
-              f"{climb_bound():g} on MiniGrid: a seed that found the task late). The rule's false-call rate is "
+              f"{climb_bound():g} on MiniGrid: a seed that found the task late; *fell late at N frames* where "
+              "the mean fell by as much, or one seed's by more than the same bound: a policy that collapsed "
+              "after solving, whose final return is a dip and not where it settles). The rule's false-call rate is "
               "measured on simulated agents at the spreads of these runs (`tests/experiments/test_claims.py`). A "
               "verdict reads only the runs at its cell's planned frames, never a mix of budgets (runs shorter than "
               "the plan, and stale ones, are listed below and left out)."), ""]

@@ -234,22 +234,23 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
 
 def _seed_table(finals: dict[tuple[str, str], list[dict]], climb: float) -> list[str]:
     """The README's table of each seed's final return (where a cell's seeds split between
-    solving and failing shows there, not in its mean), the largest late rise of a seed and
+    solving and failing shows there, not in its mean), a seed's largest late rise or fall and
     whether the cell's curves have plateaued
-    (:func:`~elsllm_rl.experiments.claims.plateaued`, a seed rising by more than ``climb``
-    marking its cell; *rising* where not)."""
-    lines = [("Each seed's final return (*seed: return*), and the cell's curves: *plateaued*, or *rising* "
+    (:func:`~elsllm_rl.experiments.claims.curves`: a seed rising or falling by more than
+    ``climb`` marks its cell *rising* or *falling*)."""
+    lines = [("Each seed's final return (*seed: return*), and the cell's curves: *plateaued*, *rising* "
               "(the mean return of the last 20% of frames above the 20% before by more than "
-              f"{PRACTICAL_MARGIN} and twice its standard error, or one seed's by more than {climb:g}; no "
-              "final-return verdict is drawn there):"), "",
-             "| env | agent | seeds | each seed's final return | mean late rise | largest (seed) | curves |",
+              f"{PRACTICAL_MARGIN} and twice its standard error, or one seed's by more than {climb:g}) or "
+              f"*falling* (the mean below by as much, or one seed's by more than {climb:g}: a policy that "
+              "collapsed late); no final-return verdict is drawn on a rising or falling cell:"), "",
+             "| env | agent | seeds | each seed's final return | mean late rise | largest either way (seed) | curves |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for (env, agent), runs in sorted(finals.items()):
         runs = sorted(runs, key=lambda r: r["seed"])
         seeds = ", ".join(f"{r['seed']}: {r['final_return']:.3f}" for r in runs)
         known = [r for r in runs if not math.isnan(r["late_rise"])]
         rise = f"{statistics.mean(r['late_rise'] for r in known):+.3f}" if known else "n/a"
-        top = max(known, key=lambda r: r["late_rise"], default=None)
+        top = max(known, key=lambda r: abs(r["late_rise"]), default=None)  # a late climb or a collapse
         largest = f"{top['late_rise']:+.3f} ({top['seed']})" if top else "n/a"
         cell = curves([r["late_rise"] for r in runs], climb=climb)
         lines.append(f"| {env} | {agent} | {len(runs)} | {seeds} | {rise} | {largest} | {cell} |")

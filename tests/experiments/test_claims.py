@@ -69,7 +69,8 @@ def test_a_real_difference_is_found_and_level_says_what_it_could_have_found():
     level = claims.compare(list(0.6 + rng.normal(0, 0.1, 5)), list(0.6 + rng.normal(0, 0.1, 5)))
     assert level.verdict == "level" and 0.1 < level.detectable < 0.5  # "level within ±X": X at this spread and n
     assert claims.compare(a[:3], b[:3]).verdict == "too few seeds"
-    assert claims.compare(a, b, rising=True).verdict == "still rising"
+    assert claims.compare(a, b, curve="rising").verdict == "still rising"
+    assert claims.compare(a, b, curve="falling").verdict == "fell late"
     # ahead by the fourth decimal is level: below the practical margin however small the spread
     assert claims.compare([0.9631, 0.9632, 0.9633, 0.9631, 0.9632], [0.9621] * 5).verdict == "level"
 
@@ -91,6 +92,19 @@ def test_one_seed_still_climbing_keeps_its_cell_rising():
     assert claims.climb_bound(5.0) == 1.25
     assert claims.plateaued([1.0, -1.0, 0.5], climb=claims.climb_bound(5.0))
     assert not claims.plateaued([1.0, -1.0, 0.5])
+
+
+def test_a_seed_that_collapsed_late_keeps_its_cell_from_plateauing():
+    # PPO's KeyCorridorS3R1 seed 2 fell to 0 after an update with KL 0.54 (-0.95 late)
+    rises = [-0.946, 0.0, 0.001, -0.002, 0.0, 0.003, 0.0]
+    assert not claims.plateaued(rises) and claims.curves(rises) == "falling"
+    assert claims.curves([-0.05, -0.06, -0.04, -0.05, -0.055]) == "falling"  # the mean fell beyond its noise
+    assert claims.plateaued([-0.19, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # within the bound: the mean decides
+    # one seed still climbing outweighs another's collapse: the cell is rising
+    assert claims.curves([0.477, -0.946, 0.0, 0.001]) == "rising"
+    assert claims.settled_together("plateaued", "falling") == "falling"
+    assert claims.settled_together("falling", "rising") == "rising"
+    assert claims.settled_together("unknown", "plateaued") == "plateaued"
 
 
 def test_the_claims_read_their_families_verdicts():

@@ -90,6 +90,12 @@ def test_report_lists_each_seed_and_marks_rising_and_plateaued_cells(tmp_path):
     table = report_study(root, out).read_text()
     assert "| Unlock | elsllm | 3 | 0: 0.900, 1: 0.910, 2: 0.920 | +0.182 | +0.184 (2) | rising |" in table
     assert "| Unlock | helm | 2 | 0: 0.950, 1: 0.000 | +0.000 | +0.000 (0) | plateaued |" in table
+    path = root / "helm_Unlock_s1" / "metrics.csv"  # seed 1 solved, then collapsed in its last 20% of frames
+    rows = path.read_text().splitlines()
+    path.write_text("\n".join(rows[:1] + [",".join([r.split(",")[0], r.split(",")[1], ret, "20", ret, "4", "1", "2"])
+                                          for r, ret in zip(rows[1:], ["0.9"] * (len(rows) - 2) + ["0.0"])]) + "\n")
+    table = report_study(root, out).read_text()
+    assert "| Unlock | helm | 2 | 0: 0.950, 1: 0.000 |" in table and "(1) | falling |" in table
 
 
 def test_one_seed_s_climb_is_read_against_the_task_s_success_threshold(tmp_path):
