@@ -291,6 +291,26 @@ def test_figure8_sets_the_area_under_the_curve_beside_the_final_return(tmp_path)
     assert "| Unlock | level within ±" in auc_rows and "ahead (+0.465, p 0.016)" in auc_rows
 
 
+def test_a_cell_with_a_seed_that_collapsed_at_the_end_decides_nothing(tmp_path):
+    out = tmp_path / "out"
+    for agent in ("elsllm", "elsllm_train_input", "elsllm_train_llm"):  # every curve flat at 0.95 from 100k
+        for seed in range(5):
+            run = out / "fig8" / f"{agent}_Unlock_s{seed}"
+            run.mkdir(parents=True)
+            (run / "summary.json").write_text(
+                json.dumps({"env": "Unlock", "agent": agent, "frames": 400_000, "final_return": 0.95})
+            )
+            fell = agent == "elsllm_train_input" and seed == 0  # solved, then collapsed in its last 20%
+            rows = [f"{i},{100_000 * (i + 1)},100,{0.0 if fell and i == 3 else 0.95},10,1,4" for i in range(4)]
+            (run / "metrics.csv").write_text(
+                "iteration,frames,fps,episode_return,episode_length,success_rate,episodes\n" + "\n".join(rows) + "\n"
+            )
+    verdict_rows = report.write_report("cpu", out, ["fig8"]).read_text().split("### Figure 8")[1].split(
+        "The area under the return curve")[0]
+    row = next(line for line in verdict_rows.splitlines() if line.startswith("| Unlock |"))
+    assert "| fell late at 400k (+0.000) |" in row and "| level within ±" in row
+
+
 def test_figure7_judges_dodgeball_and_miner_and_shows_every_return(tmp_path):
     out = tmp_path / "out"
     # ELSLLM ahead on Dodgeball and Miner; on Caveflyer every agent low, HELM not run
