@@ -123,9 +123,10 @@ class RunClock:
             return symbolic * RGB_OVER_SYMBOLIC_FPS.get(agent, min(RGB_OVER_SYMBOLIC_FPS.values()))
         return symbolic
 
-    def seconds(self, agent: str, env: str, obs_mode: str | None, frames: int) -> float:
-        """The expected seconds of a run of ``frames`` frames from frame 0."""
-        return frames / self(agent, env, obs_mode)
+    def seconds(self, agent: str, env: str, obs_mode: str | None, frames: int, done: int = 0) -> float:
+        """The expected seconds of a run of ``frames`` frames that has ``done`` of them
+        (a run under way resumes from its checkpoint: :meth:`~elsllm_rl.run.RunDir.frames_done`)."""
+        return max(frames - done, 0) / self(agent, env, obs_mode)
 
 
 def run_clock(results: str | pathlib.Path = RESULTS) -> RunClock:
@@ -183,12 +184,17 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
         grouped.setdefault((exp, env, agent, frames), []).append(seed)
     runs_left = 0
     for (exp, env, agent, frames), seeds in grouped.items():
-        done = sum(finished(exp, agent, env, seed, frames) for seed in seeds)
-        run_s = clock.seconds(agent, env, obs_mode_of(EXPERIMENTS[exp].overrides), frames)
+        unfinished = [seed for seed in seeds if not finished(exp, agent, env, seed, frames)]
+        done = len(seeds) - len(unfinished)
+        obs_mode = obs_mode_of(EXPERIMENTS[exp].overrides)
+        run_s = clock.seconds(agent, env, obs_mode, frames)
         hours = len(seeds) * run_s / 3600
         total_s += len(seeds) * run_s
-        left_s += (len(seeds) - done) * run_s
-        runs_left += len(seeds) - done
+        # a run under way in ROOT counts the frames it has left (it resumes from its checkpoint)
+        left_s += sum(clock.seconds(agent, env, obs_mode, frames,
+                                    RunDir.named(root / exp, agent, env, seed).frames_done() if root else 0)
+                      for seed in unfinished)
+        runs_left += len(unfinished)
         lines.append(f"{exp:<14} {env:<30} {agent:<20} {len(seeds):>5} {done:>4} {frames:>12,} {hours:>7.1f}")
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(clock.measured.items()) if fam == "grid")
@@ -202,7 +208,8 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     )
     if runs_left:
         lines.append(
-            f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts whole), "
+            f"left: {runs_left} runs not finished, {left_s / 3600:.1f} CPU-hours (a run under way counts the frames "
+            "it has left), "
             f"about {left_s / 3600 / jobs:.1f} hours with --jobs {jobs}"
         )
     else:

@@ -78,9 +78,10 @@ def jobs_within(jobs: list[Job], parallel: int, hours: float,
                 results: str | pathlib.Path = RESULTS) -> tuple[list[Job], list[str]]:
     """The ``jobs`` that ``parallel`` at a time finish within ``hours`` by the dry run's clock
     (:func:`~elsllm_rl.experiments.plan.run_clock` of the runs committed under ``results``;
-    a run under way counts whole), in their order; a job that would end later is left for a
-    later call (:func:`~elsllm_rl.experiments.schedule.fit_in_hours`). For a machine held a
-    fixed time whose run directories do not outlive it: a run cut off there is lost.
+    a run under way counts the frames it has left: it resumes from its checkpoint), in their
+    order; a job that would end later is left for a later call
+    (:func:`~elsllm_rl.experiments.schedule.fit_in_hours`). For a machine held a fixed time
+    whose run directories do not outlive it: a run cut off there is lost.
 
     Returns:
         The jobs to start, and lines saying what starts (with its expected end) and what waits.
@@ -94,7 +95,7 @@ def jobs_within(jobs: list[Job], parallel: int, hours: float,
     def seconds(job: Job) -> float:
         cfg = configs[job.run.path]
         return clock.seconds(cfg["agent"], cfg["env"], (cfg.get("env_options") or {}).get("obs_mode"),
-                             cfg["total_frames"])
+                             cfg["total_frames"], job.run.frames_done())
 
     fit = fit_in_hours(jobs, seconds, parallel, hours)
     lines = [f"within {hours:g} hours at --jobs {parallel} (the committed runs' frames/s; a slower machine "

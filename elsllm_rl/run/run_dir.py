@@ -12,10 +12,12 @@ import json
 import logging
 import pathlib
 
+import numpy as np
+
 from elsllm_rl.run.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint, write_json
 from elsllm_rl.run.episodes import EpisodeLog
 from elsllm_rl.run.loggers import Progress, close_loggers, extra_loggers, log_row
-from elsllm_rl.run.metrics import MetricsWriter
+from elsllm_rl.run.metrics import MetricsWriter, read_metrics
 
 __all__ = ["DEFAULT_ROOT", "RunDir", "RunRecorder", "path_safe", "run_name"]
 
@@ -107,6 +109,25 @@ class RunDir:
         """Whether the run has a summary covering at least ``frames`` frames."""
         summary = self.summary()
         return summary is not None and summary.get("frames", 0) >= frames
+
+    def frames_done(self) -> int:
+        """About how many frames a resumption of this run starts from: the frames of the last
+        iteration in its ``metrics.csv`` where it holds a checkpoint (the checkpoint is at most
+        ``checkpoint_every`` iterations behind it); 0 without a checkpoint, or before its first
+        iteration. Cheap: the checkpoint (a DTQN's holds its replay buffer) is not read.
+
+        Examples:
+            >>> import tempfile
+            >>> RunDir(tempfile.mkdtemp()).frames_done()
+            0
+        """
+        if not self.has_checkpoint() or not self.metrics_path.is_file():
+            return 0
+        try:
+            frames = read_metrics(self.path).get("frames")
+        except ValueError:  # no rows yet
+            return 0
+        return int(np.nanmax(frames)) if frames is not None and len(frames) else 0
 
     def load_checkpoint(self, cfg: dict | None = None) -> dict:
         """The checkpoint's state (see :func:`~elsllm_rl.run.checkpoint.load_checkpoint`)."""

@@ -94,6 +94,12 @@ def test_the_dry_run_counts_the_runs_finished_or_committed(tmp_path, capsys):
     row = next(line for line in out.splitlines() if "DoorKey-5x5" in line and " ppo " in line)
     assert row.split()[3:5] == ["7", "2"] and "left: 291 runs not finished" in out
     assert 0 < left < print_plan("cpu", ["fig6"], 2)
+    # a run under way counts the frames it has left: it resumes from its checkpoint
+    (short / "checkpoint.pt").write_bytes(b"")
+    (short / "metrics.csv").write_text("iteration,frames\n1,100000\n")
+    clock = plan.run_clock()
+    saved = clock.seconds("ppo", "DoorKey-5x5", "symbolic", 100_000) / 3600
+    assert print_plan("cpu", ["fig6"], 2, tmp_path / "runs", tmp_path / "out") == pytest.approx(left - saved, abs=1e-9)
     capsys.readouterr()
     for _, env, agent, seed, frames in plan.plan("cpu", ["fig8"]):  # every run finished: nothing left
         run = RunDir.named(tmp_path / "all" / "fig8", agent, env, seed).path
@@ -510,6 +516,14 @@ def test_jobs_within_starts_what_ends_in_time_by_the_committed_clock_and_names_w
     assert lines[0].startswith("within 1.5 hours at --jobs 2") and "4 of 5 runs start, 1 wait" in lines[0]
     assert f"start {tmp_path / 'ppo_Unlock_s1'} (ends at about 1.5 h)" in lines[4]
     assert lines[-1] == f"  wait  {tmp_path / 'ppo_Unlock'} seeds 2 (0.5 h each)"
+    # a run under way counts the frames it has left: PPO's seed 2, three quarters done, fits in 1.7 h
+    assert len(reproduce.jobs_within(jobs, 2, 1.7)[0]) == 4
+    under_way = jobs[-1].run.path
+    under_way.mkdir(parents=True)
+    (under_way / "checkpoint.pt").write_bytes(b"")
+    (under_way / "metrics.csv").write_text("iteration,frames\n1,900000\n2,1350000\n")
+    kept, lines = reproduce.jobs_within(jobs, 2, 1.7)
+    assert len(kept) == 5 and f"start {under_way} (ends at about 1.6 h)" in lines[5]
     # the RGB view is clocked slower than the symbolic one (the benchmark's ratio): an hour's run no longer fits
     rgb = Job.of_grid(tmp_path, "ppo", "Unlock", 0, 3_000_000, ["env_options={obs_mode: rgb}"])
     assert reproduce.jobs_within([rgb], 1, 1.0)[0] == []
