@@ -225,7 +225,7 @@ def _curve(rises: list[float] | None, climb: float | None = None) -> str:
     """A cell's curves in a word (:func:`~elsllm_rl.experiments.claims.curves`; a seed's
     ``climb`` bound: :func:`~elsllm_rl.experiments.claims.climb_bound`); ``unknown`` where
     its runs' metrics are not known."""
-    return curves(rises or [], climb=climb) if rises else "unknown"
+    return curves(rises or [], climb=climb)
 
 
 def _comparisons(finals, envs, agent, others, rises=None, frames=None,

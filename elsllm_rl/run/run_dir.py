@@ -127,7 +127,7 @@ class RunDir:
             frames = read_metrics(self.path).get("frames")
         except ValueError:  # no rows yet
             return 0
-        return int(np.nanmax(frames)) if frames is not None and len(frames) else 0
+        return 0 if frames is None else int(np.nanmax(frames))
 
     def load_checkpoint(self, cfg: dict | None = None) -> dict:
         """The checkpoint's state (see :func:`~elsllm_rl.run.checkpoint.load_checkpoint`)."""
