@@ -18,6 +18,7 @@ from elsllm_rl.modules.lm.language_model import FrozenLanguageModel, LanguageMod
 from elsllm_rl.modules.lm.loading import load_hf_model
 from elsllm_rl.run import load_config
 from elsllm_rl.run.config import RUN_ONLY_KEYS
+from tests.scripts import run_script
 
 META = torch.device("meta")
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -148,15 +149,10 @@ def test_train_on_device_and_evaluate_on_cpu(tmp_path, device, agent):
 def test_gpu_bench_script_runs(tmp_path):
     """bench/belief_device.py (run where a GPU is lent) works; on the CPU it writes nothing."""
     import pathlib
-    import subprocess
-    import sys
 
     root = pathlib.Path(__file__).resolve().parents[1]
     doc = (root / "docs" / "benchmarks.md").read_text()
-    res = subprocess.run(
-        [sys.executable, "bench/belief_device.py", "--device", "cpu", "--envs", "2", "--window", "8"],
-        cwd=root, capture_output=True, text=True, timeout=300, check=False,
-    )
+    res = run_script("bench/belief_device.py", "--device", "cpu", "--envs", "2", "--window", "8")
     assert res.returncode == 0, res.stderr[-2000:]
     assert "| 2 | " in res.stdout and "cpu float32 / CPU" in res.stdout
     assert (root / "docs" / "benchmarks.md").read_text() == doc

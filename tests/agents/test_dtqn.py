@@ -15,6 +15,7 @@ from elsllm_rl.run import load_config
 from elsllm_rl.training import train
 from elsllm_rl.training.dtqn import exploration_frames, planned_updates
 from elsllm_rl.training.slice_replay import make_slice_buffer, sample_slices
+from tests.scripts import run_script
 
 SMALL = {"dtqn_context": 6, "dtqn_dim": 16, "dtqn_layers": 1, "dtqn_heads": 2, "dtqn_obs_embed": 2,
          "dtqn_gating": "residual", "dtqn_eps_start": 1.0, "dtqn_eps_end": 0.1, "dtqn_eps_fraction": 0.1,
@@ -265,19 +266,7 @@ def test_the_replay_buffer_is_checkpointed_and_restored_with_fresh_trajectory_id
 
 def test_the_checkpoint_bench_runs_small_and_writes_nothing():
     """bench/dtqn_checkpoint.py (its table is in docs/benchmarks.md) with --no-doc."""
-    import pathlib
-    import subprocess
-    import sys
-
-    root = pathlib.Path(__file__).resolve().parents[2]
-    res = subprocess.run(
-        [sys.executable, "bench/dtqn_checkpoint.py", "--steps", "500", "--repeats", "1", "--no-doc"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    res = run_script("bench/dtqn_checkpoint.py", "--steps", "500", "--repeats", "1", "--no-doc")
     assert res.returncode == 0, res.stderr[-2000:]
     assert "| 500 | 0 |" in res.stdout
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import subprocess
 import sys
 
 import pytest
@@ -12,6 +11,7 @@ from elsllm_rl.experiments import claims, plan, report, reproduce, specs
 from elsllm_rl.experiments.jobs import Job
 from elsllm_rl.experiments.plan import plan_table
 from elsllm_rl.run import RunDir
+from tests.scripts import run_script
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -75,8 +75,9 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     paper = {(exp, env, agent): f for exp, env, agent, _, f in plan.plan("paper", ["fig6", "fig7"])}
     assert paper[("fig6", "FourRooms", "ppo")] == 2000 * 2048 and paper[("fig6", "DoorKey-6x6", "ppo")] == 1000 * 2048
     assert paper[("fig7", "procgen:miner", "elsllm")] == 25_000_000
-    out = subprocess.run([sys.executable, "recipes/reproduce.py", "--budget", "cpu", "--dry-run"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120, check=True).stdout
+    ran = run_script("recipes/reproduce.py", "--budget", "cpu", "--dry-run")
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    out = ran.stdout
     assert "CPU-hours" in out and "total: 371 runs" in out  # the left: line counts the committed ones out
     assert " runs not finished" in out or "left: nothing" in out
 

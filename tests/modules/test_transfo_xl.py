@@ -24,6 +24,7 @@ from elsllm_rl.modules.lm.transfo_xl_kernel import (
     IncrementalTransfoXL,
     TransfoXLWeights,
 )
+from tests.scripts import run_script
 
 FIXTURES = pathlib.Path(__file__).resolve().parents[1] / "fixtures" / "transfo_xl"
 NAMES = ["post_ln", "pre_ln"]  # wt103-like (two clusters, untied biases, same_length); pre-LN, tied, clamped
@@ -256,19 +257,9 @@ def test_recipe_trains_with_a_transfo_xl_directory(tmp_path, agent):
 
 def test_wt103_bench_script_runs_on_the_small_shape():
     """bench/transfo_xl_wt103.py (its wt103 table is in docs/benchmarks.md) at a small shape writes nothing."""
-    import subprocess
-    import sys
-
     root = pathlib.Path(__file__).resolve().parents[2]
     doc = (root / "docs" / "benchmarks.md").read_text()
-    res = subprocess.run(
-        [sys.executable, "bench/transfo_xl_wt103.py", "--shape", "small", "--envs", "2"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    res = run_script("bench/transfo_xl_wt103.py", "--shape", "small", "--envs", "2")
     assert res.returncode == 0, res.stderr[-2000:]
     assert "belief env-steps/s, mem_len 8" in res.stdout
     assert (root / "docs" / "benchmarks.md").read_text() == doc

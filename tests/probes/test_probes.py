@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import pathlib
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -20,6 +18,7 @@ from elsllm_rl.probes.linear import episode_split
 from elsllm_rl.probes.scores import run_probes
 from elsllm_rl.run import load_config
 from elsllm_rl.training import train
+from tests.scripts import run_script
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -223,8 +222,7 @@ def test_a_probe_study_writes_its_files_and_the_summary_reads_them(tmp_path):
     assert "| token (memory-free) | " in summary and "| best h_t of the beta x layer grid | h_t beta=1 last" in summary
     with pytest.raises(ValueError, match="trained on env=DoorKey-5x5"):
         probe_study("Unlock", tmp_path / "y", policy=str(run_dir), lm="tiny", envs=2, steps=4)
-    bad = subprocess.run([sys.executable, "recipes/probe.py", "--env", "Nope-1x1", "--out", str(tmp_path / "x")],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    bad = run_script("recipes/probe.py", "--env", "Nope-1x1", "--out", tmp_path / "x")
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "probe.py: error:" in bad.stderr
 
 

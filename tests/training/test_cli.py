@@ -15,6 +15,7 @@ import time
 import pytest
 
 from elsllm_rl.training.cli import main as train_main
+from tests.scripts import run_script
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = [
@@ -82,10 +83,10 @@ def test_a_new_run_in_a_finished_run_dir_is_refused(finished_run, capsys):
 
 
 def test_the_cli_prints_one_line_and_debug_shows_the_traceback(tmp_path):
-    run = [sys.executable, "recipes/train.py", "beta=-1", f"run_dir={tmp_path}/r"]
-    res = subprocess.run(run, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    run = ["recipes/train.py", "beta=-1", f"run_dir={tmp_path}/r"]
+    res = run_script(*run)
     assert res.returncode == 2 and res.stderr.strip() == "train.py: error: beta must be a number >= 0, got -1"
-    res = subprocess.run([*run, "--debug"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    res = run_script(*run, "--debug")
     assert res.returncode != 0 and "Traceback" in res.stderr
 
 
