@@ -46,7 +46,9 @@ def main(argv: list[str]) -> int:
         "--out", default=None, help="results and REPORT.md (default docs/results/reproduce_BUDGET, smoke: ROOT/results)"
     )
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--episodes", type=int, default=None, help="Table 2's sampled episodes (default 100; smoke 4)")
+    parser.add_argument(
+        "--episodes", type=int, default=None, help="Table 2's sampled episodes a run (default 100; smoke 2)"
+    )
     parser.add_argument("--dry-run", action="store_true", help="print the plan and the estimated hours, run nothing")
     parser.add_argument("--report-only", action="store_true", help="write the reports from the runs there")
     parser.add_argument(
