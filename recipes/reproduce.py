@@ -4,6 +4,7 @@
     .venv/bin/python recipes/reproduce.py --budget cpu --jobs 2           # run (resumable) and report
     .venv/bin/python recipes/reproduce.py --budget cpu --jobs 2 --hours 3 # only the runs that end within 3 hours
     .venv/bin/python recipes/reproduce.py --budget cpu --report-only      # REPORT.md from the runs there
+    .venv/bin/python recipes/reproduce.py --budget cpu --only fig5 --agents elsllm --seeds 4   # one cell's seed
     .venv/bin/python recipes/reproduce.py --budget smoke --root /tmp/r --out /tmp/r/results   # CI: ~minutes
 
 Experiments (``--only``; elsllm_rl/experiments/specs.py defines them): fig5 (RandomMaze),
@@ -29,6 +30,7 @@ import sys
 
 from elsllm_rl.experiments.plan import plan_table
 from elsllm_rl.experiments.reproduce import experiment_jobs, folders, jobs_within, reproduce, resolve_only
+from elsllm_rl.experiments.selection import Selection
 from elsllm_rl.experiments.specs import BUDGETS, PAPER_CLAIMS
 from elsllm_rl.run import check_overrides
 
@@ -56,12 +58,18 @@ def main(argv: list[str]) -> int:
         help="start only the runs that --jobs lanes end within this many hours by the dry run's clock "
         "(a machine held a fixed time: a run cut off there is lost); with --dry-run, say which",
     )
+    parser.add_argument("--agents", default=None, help="start only these agents' runs (comma-separated)")
+    parser.add_argument("--tasks", default=None, help="start only the runs on these tasks (comma-separated: "
+                        "RandomMaze,DoorKey-6x6)")
+    parser.add_argument("--seeds", default=None, help="start only these seeds' runs (comma-separated, ranges: 0,3-6)")
     parser.add_argument("overrides", nargs="*", help="extra train overrides for every run (after --)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="[reproduce] %(message)s")
     try:
         only = resolve_only(args.only)
         check_overrides(args.overrides)
+        selection = Selection.parse(args.agents, args.tasks, args.seeds)
+        selection.check(args.budget, only)
     except ValueError as err:
         hint = " (--only takes one comma-separated list: --only fig6rgb,pretraining)" if any(
             "=" not in o for o in args.overrides) else ""
@@ -74,13 +82,17 @@ def main(argv: list[str]) -> int:
     lines, _ = plan_table(args.budget, only, args.jobs, root, out)
     print("\n".join(lines), flush=True)
     if args.dry_run:
+        if selection or args.hours is not None:
+            jobs = experiment_jobs(args.budget, only, root, out, args.jobs, args.overrides, selection)
+        if selection and args.hours is None:
+            print(f"the selection ({selection}) starts {len(jobs)} run(s):", flush=True)
+            print("\n".join(f"  start {job.run.path}" for job in jobs), flush=True)
         if args.hours is not None:
-            _, fits = jobs_within(experiment_jobs(args.budget, only, root, out, args.jobs, args.overrides),
-                                  args.jobs, args.hours)
+            _, fits = jobs_within(jobs, args.jobs, args.hours)
             print("\n".join(fits), flush=True)
         return 0
     return reproduce(args.budget, only, args.root, args.out, args.jobs, args.overrides, args.report_only,
-                     args.episodes, hours=args.hours)
+                     args.episodes, hours=args.hours, selection=selection)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from elsllm_rl.experiments.jobs import Job, finished_in, run_jobs
 from elsllm_rl.experiments.plan import RESULTS, run_clock, run_overrides, tuned_agents
 from elsllm_rl.experiments.report import evaluated_at, write_report
 from elsllm_rl.experiments.schedule import fit_in_hours
+from elsllm_rl.experiments.selection import Selection
 from elsllm_rl.experiments.specs import (
     BUDGETS,
     DERIVED,
@@ -54,21 +55,30 @@ def resolve_only(only: str | list[str]) -> list[str]:
 
 
 def experiment_jobs(budget: str, only: list[str], root: pathlib.Path, out: pathlib.Path, parallel: int,
-                    extra: list[str] = ()) -> list[Job]:
+                    extra: list[str] = (), selection: Selection | None = None) -> list[Job]:
     """Every experiment's runs still to do, in task order (a task's agents and seeds, DTQN's
     slower runs among them, before the next task's, so the blocks finish one after another
     and can be committed as they do), skipping runs finished in ``root`` or committed
-    under ``out`` by an earlier report. Every agent runs at its tuned settings where the
-    sweep has chosen them; the paper's budgets take the GPU where there is one."""
+    under ``out`` by an earlier report; with a ``selection``, only its cells. Every agent
+    runs at its tuned settings where the sweep has chosen them; the paper's budgets take
+    the GPU where there is one.
+
+    Raises:
+        ValueError: an unknown budget, or a selection that names an agent or a task none of
+            the experiments runs.
+    """
     if budget not in BUDGETS:
         raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    selection = selection or Selection()
+    selection.check(budget, only)
     tuned = tuned_agents()
     jobs = []
     for name in sorted({DERIVED.get(n, n) for n in only}):
         exp = EXPERIMENTS[name]
         for env in exp.envs[budget]:
             for seed in range(task_seeds(budget, name, env)):
-                for agent in (a for a in exp.agents if seed < len(seeds_for(budget, name, env, a))):
+                for agent in (a for a in exp.agents if seed < len(seeds_for(budget, name, env, a))
+                              and selection.keeps(a, env, seed)):
                     jobs += grid_jobs([env], [agent], [seed], exp.frames_for(env, budget, agent), root / name,
                                       run_overrides(budget, name, agent, tuned, extra), parallel, results=out / name)
     return jobs
@@ -221,18 +231,22 @@ def folders(budget: str, root: str | pathlib.Path | None = None,
 
 def reproduce(budget: str, only: list[str] = PAPER_CLAIMS, root: pathlib.Path | None = None,
               out: pathlib.Path | None = None, parallel: int = 2, extra: list[str] = (), report_only: bool = False,
-              episodes: int | None = None, in_process: bool = False, hours: float | None = None) -> int:
+              episodes: int | None = None, in_process: bool = False, hours: float | None = None,
+              selection: Selection | None = None) -> int:
     """Runs (resumably) and reports the named experiments at ``budget``; returns the exit
     code. Folders: :func:`folders`; ``in_process``: see :func:`~elsllm_rl.experiments.jobs.run_jobs`;
-    ``hours``: start only the runs that end within it (:func:`jobs_within`). A malformed or
-    unknown override in ``extra``, or ``hours`` not above 0, raises ``ValueError`` before
-    anything runs."""
+    ``hours``: start only the runs that end within it (:func:`jobs_within`); ``selection``:
+    start only its cells' runs (the report still reads every run). A malformed or unknown
+    override in ``extra``, ``hours`` not above 0, or a selection naming an agent or a task
+    no experiment runs, raises ``ValueError`` before anything runs."""
     check_overrides(extra)
     if report_only and extra:
         logger.warning("--report-only trains nothing: the run overrides %s are not used", " ".join(extra))
     root, out, report = folders(budget, root, out)
     if not report_only:
-        jobs = experiment_jobs(budget, only, root, out, parallel, list(extra))
+        jobs = experiment_jobs(budget, only, root, out, parallel, list(extra), selection)
+        if selection:
+            logger.info("the selection (%s) starts %d run(s)", selection, len(jobs))
         if hours is not None:
             jobs, lines = jobs_within(jobs, parallel, hours)
             logger.info("\n".join(lines))
