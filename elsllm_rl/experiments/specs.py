@@ -119,7 +119,9 @@ CPU_FRAMES = {**by_task(MINIGRID, 600_000, 300_000), **EXTENDED}
 EXPERIMENTS = {
     "fig5": Experiment(
         "fig5", "Figure 5: RandomMaze", {"smoke": ["RandomMaze"], "cpu": ["RandomMaze"], "paper": ["RandomMaze"]},
-        ["ppo", "lstm_ppo", "elsllm"], {"smoke": 256, "cpu": 300_000, "paper": 2_000_000},
+        # cpu: doubled from 300k on 2026-12-23 (issue 46, item 4): ELSLLM's five seeds still rose
+        # there (mean late rise +0.018), toward the paper's 2M
+        ["ppo", "lstm_ppo", "elsllm"], {"smoke": 256, "cpu": 600_000, "paper": 2_000_000},
     ),
     "fig6": Experiment(
         "fig6", "Figure 6 and Table 1: seven MiniGrid tasks, symbolic view",

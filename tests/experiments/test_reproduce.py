@@ -130,21 +130,23 @@ def test_the_dry_run_clocks_the_rgb_view_apart_from_the_symbolic_one(capsys, mon
 
 
 def test_the_dry_run_clocks_randommaze_by_its_own_runs_once_committed(capsys, monkeypatch):
+    frames = specs.EXPERIMENTS["fig5"].frames_for("RandomMaze", "cpu")
+
     def ppo_hours():
         print_plan("cpu", ["fig5"], 2)
         row = next(line for line in capsys.readouterr().out.splitlines() if " ppo " in line)
         return float(row.split()[-1])
 
     monkeypatch.setattr(plan, "measured_fps", lambda results: {("ppo", "grid"): 1000.0})
-    assert ppo_hours() == round(5 * 300_000 / 1000 / 3600, 1)  # no RandomMaze run yet: the grid's clock
+    assert ppo_hours() == round(5 * frames / 1000 / 3600, 1)  # no RandomMaze run yet: the grid's clock
     monkeypatch.setattr(plan, "measured_fps", lambda results: {("ppo", "grid"): 1000.0, ("ppo", "randommaze"): 250.0})
-    assert ppo_hours() == round(5 * 300_000 / 250 / 3600, 1)
+    assert ppo_hours() == round(5 * frames / 250 / 3600, 1)
     # an agent with none of its own RandomMaze runs: its symbolic rate times the others' RandomMaze/symbolic ratio
     monkeypatch.setattr(plan, "measured_fps", lambda results: {("elsllm", "grid"): 1000.0, ("ppo", "grid"): 1000.0,
                                                             ("ppo", "randommaze"): 250.0})
     print_plan("cpu", ["fig5"], 2)
     row = next(line for line in capsys.readouterr().out.splitlines() if " elsllm " in line)
-    assert float(row.split()[-1]) == round(5 * 300_000 / 250 / 3600, 1)
+    assert float(row.split()[-1]) == round(5 * frames / 250 / 3600, 1)
 
 
 def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path, monkeypatch):

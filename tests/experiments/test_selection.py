@@ -1,9 +1,11 @@
 """A part of the grid: the agents, tasks and seeds ``recipes/reproduce.py`` starts."""
 from __future__ import annotations
 
+import json
+
 import pytest
 
-from elsllm_rl.experiments import reproduce
+from elsllm_rl.experiments import reproduce, specs
 from elsllm_rl.experiments.selection import Selection
 from tests.scripts import run_script
 
@@ -25,12 +27,13 @@ def test_a_selection_parses_lists_and_ranges_and_keeps_only_its_cells():
 def test_the_jobs_of_a_selection_are_its_cells_runs_still_to_do(tmp_path):
     done = tmp_path / "out" / "fig5" / "elsllm_RandomMaze_s3"
     done.mkdir(parents=True)
-    (done / "summary.json").write_text('{"frames": 300000}')
+    frames = specs.EXPERIMENTS["fig5"].frames_for("RandomMaze", "cpu")
+    (done / "summary.json").write_text(json.dumps({"frames": frames}))
     sel = Selection.parse(agents="elsllm,lstm_ppo", tasks="RandomMaze", seeds="3-4")
     jobs = reproduce.experiment_jobs("cpu", ["fig5"], tmp_path / "runs", tmp_path / "out", 2, selection=sel)
     assert sorted(job.run.path.name for job in jobs) == ["elsllm_RandomMaze_s4", "lstm_ppo_RandomMaze_s3",
                                                          "lstm_ppo_RandomMaze_s4"]
-    assert "total_frames=300000" in jobs[0].overrides  # the planned run: a selection changes which, not what
+    assert f"total_frames={frames}" in jobs[0].overrides  # the planned run: a selection changes which, not what
     # a seed beyond the plan's is no run of it: nothing to start
     assert reproduce.experiment_jobs("cpu", ["fig5"], tmp_path / "runs", tmp_path / "out", 2,
                                      selection=Selection.parse(seeds="9")) == []
