@@ -8,7 +8,7 @@ import re
 import statistics
 
 from elsllm_rl.experiments.jobs import Job, settled
-from elsllm_rl.experiments.specs import DERIVED, EPOCH, EXPERIMENTS, MINIGRID, SMOKE, seeds_for
+from elsllm_rl.experiments.specs import EPOCH, EXPERIMENTS, MINIGRID, SMOKE, experiments_run, seeds_for
 from elsllm_rl.run import RunDir, read_yaml
 from elsllm_rl.run.config import normalise_legacy
 
@@ -146,7 +146,7 @@ def run_overrides(budget: str, name: str, agent: str, tuned: set[str], extra: li
 def plan(budget: str, only: list[str]) -> list[tuple[str, str, str, int, int]]:
     """``(experiment, env, agent, seed, frames)`` of every run the experiments need."""
     runs = []
-    for name in sorted({DERIVED.get(n, n) for n in only}):
+    for name in experiments_run(only):
         exp = EXPERIMENTS[name]
         for env in exp.envs[budget]:
             for agent in exp.agents:

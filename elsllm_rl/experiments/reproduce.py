@@ -23,6 +23,7 @@ from elsllm_rl.experiments.specs import (
     RANDOM_EPISODES,
     RANDOM_SEED,
     TABLE2_AGENTS,
+    experiments_run,
     seeds_for,
     task_seeds,
 )
@@ -73,7 +74,7 @@ def experiment_jobs(budget: str, only: list[str], root: pathlib.Path, out: pathl
     selection.check(budget, only)
     tuned = tuned_agents()
     jobs = []
-    for name in sorted({DERIVED.get(n, n) for n in only}):
+    for name in experiments_run(only):
         exp = EXPERIMENTS[name]
         for env in exp.envs[budget]:
             for seed in range(task_seeds(budget, name, env)):
@@ -201,7 +202,7 @@ def report_experiments(budget: str, only: list[str], root: pathlib.Path, out: pa
     floor = out / "fig7" / "random_policy.json"
     if "fig7" in only:  # before fig7's figure, which draws it
         random_policy_returns(EXPERIMENTS["fig7"].envs[budget], floor, RANDOM_EPISODES[budget])
-    for name in sorted({DERIVED.get(n, n) for n in only}):
+    for name in experiments_run(only):
         if any((root / name).glob("*/summary.json")) or any((out / name).glob("*/summary.json")):
             # the figure's title says the budget (Figure 7's cpu budget is 1/500 of the paper's frames)
             report_study(root / name, out / name, threshold=EXPERIMENTS[name].threshold,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from elsllm_rl.experiments.specs import DERIVED, EXPERIMENTS
+from elsllm_rl.experiments.specs import EXPERIMENTS, experiments_run
 from elsllm_rl.run.run_dir import path_safe
 
 __all__ = ["Selection"]
@@ -89,7 +89,7 @@ class Selection:
             ValueError: an agent or a task that none of those experiments runs, with the
                 ones they do.
         """
-        names = {DERIVED.get(n, n) for n in only}
+        names = experiments_run(only)
         agents = sorted({a for n in names for a in EXPERIMENTS[n].agents})
         tasks = sorted({path_safe(e) for n in names for e in EXPERIMENTS[n].envs[budget]})
         for kind, given, known in (("agent", self.agents, agents), ("task", self.tasks, tasks)):

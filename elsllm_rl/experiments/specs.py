@@ -26,6 +26,7 @@ __all__ = [
     "TABLE2_AGENTS",
     "Experiment",
     "by_task",
+    "experiments_run",
     "seeds_for",
 ]
 
@@ -187,6 +188,16 @@ EXPERIMENTS = {
     ),
 }
 DERIVED = {"table1": "fig6", "table2": "fig6"}  # tables read the runs of a figure
+
+
+def experiments_run(only: list[str]) -> list[str]:
+    """The experiments whose runs ``only`` reads, sorted: a table stands for its figure.
+
+    Examples:
+        >>> experiments_run(["table1", "fig6", "fig5"])
+        ['fig5', 'fig6']
+    """
+    return sorted({DERIVED.get(n, n) for n in only})
 #: opt-in experiments beyond the paper's claims, and the experiment whose ELSLLM cells each
 #: is set against (``None``: its own)
 OPT_IN = {"fig6rgb": None, "pretraining": "fig6", "pretrainingrgb": "fig6rgb"}
