@@ -188,16 +188,6 @@ EXPERIMENTS = {
     ),
 }
 DERIVED = {"table1": "fig6", "table2": "fig6"}  # tables read the runs of a figure
-
-
-def experiments_run(only: list[str]) -> list[str]:
-    """The experiments whose runs ``only`` reads, sorted: a table stands for its figure.
-
-    Examples:
-        >>> experiments_run(["table1", "fig6", "fig5"])
-        ['fig5', 'fig6']
-    """
-    return sorted({DERIVED.get(n, n) for n in only})
 #: opt-in experiments beyond the paper's claims, and the experiment whose ELSLLM cells each
 #: is set against (``None``: its own)
 OPT_IN = {"fig6rgb": None, "pretraining": "fig6", "pretrainingrgb": "fig6rgb"}
@@ -213,6 +203,16 @@ PAPER_TABLE2 = {"ppo": 0.0207, "lstm_ppo": 0.1686, "helm": 0.0098, "elsllm": 0.0
 #: episodes of the uniform-random policy per Procgen task (16 envs, 6 each at the cpu budget)
 RANDOM_EPISODES = {"smoke": 2, "cpu": 96, "paper": 96}
 RANDOM_SEED = 1_000_000  # evaluation's seed: levels apart from every training seed's
+
+
+def experiments_run(only: list[str]) -> list[str]:
+    """The experiments whose runs ``only`` reads, sorted: a table stands for its figure.
+
+    Examples:
+        >>> experiments_run(["table1", "fig6", "fig5"])
+        ['fig5', 'fig6']
+    """
+    return sorted({DERIVED.get(n, n) for n in only})
 
 
 def seeds_for(budget: str, experiment: str, env: str, agent: str) -> list[int]:
