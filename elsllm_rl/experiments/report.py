@@ -245,21 +245,23 @@ def _comparisons(finals, envs, agent, others, rises=None, frames=None,
 
 
 def _pairwise(finals, envs, agent, others, rises=None, frames=None,
-              climb=None, absent: str = "not run") -> tuple[list[str], dict[str, dict[str, str]]]:
-    """The table of ``agent`` against ``others`` per task and each cell's verdict (``not run``
-    where a side has no runs; ``absent`` the table's word for it)."""
+              climb=None, absent: str = "not run"
+              ) -> tuple[list[str], dict[str, dict[str, str]], dict[str, dict[str, str]]]:
+    """The table of ``agent`` against ``others`` per task, each cell's verdict (``not run``
+    where a side has no runs; ``absent`` the table's word for it) and each cell's text as the
+    table writes it (``level within ±0.01 (+0.004, p 0.01)``), both keyed by task, then other."""
     family = _comparisons(finals, envs, agent, others, rises, frames, climb)
     rows = ["| task | " + " | ".join(f"{agent} vs {o}" for o in others) + " |",
             "| --- | " + " | ".join("---" for _ in others) + " |"]
     verdicts: dict[str, dict[str, str]] = {}
+    texts: dict[str, dict[str, str]] = {}
     for env in envs:
-        cells = []
         for o in others:
             c = family.get((env, o))
             verdicts.setdefault(env, {})[o] = c.verdict if c else "not run"
-            cells.append(_cell(c) if c else absent)
-        rows.append(f"| {env} | " + " | ".join(cells) + " |")
-    return rows, verdicts
+            texts.setdefault(env, {})[o] = _cell(c) if c else absent
+        rows.append(f"| {env} | " + " | ".join(texts[env][o] for o in others) + " |")
+    return rows, verdicts, texts
 
 
 def _view_rows(rgb, symbolic, envs: list[str], agents: list[str]) -> list[str]:
@@ -351,7 +353,7 @@ def _ahead_claim(finals, envs: list[str], others: list[str], title: str, claim: 
     verdict over the ``decisive`` tasks (all of ``envs`` by default), ``note`` below the table;
     ``short_plan`` (:func:`by_budget_alone`) in place of a plain *inconclusive* where the plan's
     seeds could not have decided it (runs with more seeds than the plan are judged as they come)."""
-    rows, v = _pairwise(finals, envs, "elsllm", others, rises, frames, climb, absent)
+    rows, v, _ = _pairwise(finals, envs, "elsllm", others, rises, frames, climb, absent)
     got = [x for e in (envs if decisive is None else decisive) for x in v.get(e, {}).values()]
     verdict = all_ahead(got)
     return _verdict_lines(title, claim, short_plan if short_plan and verdict == INCONCLUSIVE else verdict,
@@ -397,7 +399,7 @@ def _pretraining(title: str, finals, envs: list[str], rises, frames, probes: pat
     """"What pre-training buys": ELSLLM against each control per task (one family, Holm),
     a verdict per control, the probability of improvement across tasks, and the probe table
     of the LMs' beliefs where the probe studies are committed (``probes``, named ``shown``)."""
-    rows, v = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames, climb, absent)
+    rows, v, _ = _pairwise(finals, envs, "elsllm", list(CONTROLS), rises, frames, climb, absent)
     lines = [f"### {title}", "",
              ("Not a claim of the paper: its premise, that the pre-trained LM's knowledge makes the better belief, "
               "which no experiment of the paper isolates. ELSLLM (Figure 6's cells) against two controls at "
@@ -533,7 +535,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         finals = section("fig6")
         envs = EXPERIMENTS["fig6"].envs[budget]
         base = ["ppo", "lstm_ppo", "dtqn", "helm"]
-        rows, v = _pairwise(finals, envs, "elsllm", base, **plateau_inputs("fig6"))
+        rows, v, texts = _pairwise(finals, envs, "elsllm", base, **plateau_inputs("fig6"))
         verdict, behind = best_or_on_par(v, envs, base)
         lines += _verdict_lines(
             "Figure 6: ELSLLM best or on par with the strongest baseline on every MiniGrid task",
@@ -544,9 +546,9 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         lines += _verdict_lines(
             "Figure 6: HELM significantly inferior to ELSLLM", "HELM ... remains significantly inferior to ELSLLM.",
             helm_inferior(helm_v, len(envs), ran=bool(with_helm)),
-            ["ELSLLM vs HELM per task: " + ", ".join(e + " " + v[e]["helm"] for e in with_helm) + "."
+            ["ELSLLM vs HELM per task: " + "; ".join(e + " " + texts[e]["helm"] for e in with_helm) + "."
              if with_helm else "ELSLLM vs HELM per task: not run."])
-        rows_l, vl = _pairwise(finals, envs, "lstm_ppo", ["ppo"], **plateau_inputs("fig6"))
+        rows_l, vl, _ = _pairwise(finals, envs, "lstm_ppo", ["ppo"], **plateau_inputs("fig6"))
         got = [vl[e]["ppo"] for e in envs if vl[e]["ppo"] in DECIDED]
         lines += _verdict_lines(
             "Figure 6: LSTM-PPO mixed against memory-free PPO",
@@ -598,7 +600,7 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
             **plateau_inputs("fig8"))
         # the paper's Figure 8 is curves: how early each variant learns, beside the verdict's final return
         ablations = ["elsllm_train_input", "elsllm_train_llm"]
-        rows, _ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ablations)
+        rows, *_ = _pairwise(section("fig8", read_aucs), ["Unlock"], "elsllm", ablations)
         lines += [
             (
                 "The area under the return curve (the frame-weighted mean return over each run, which rewards "
@@ -612,8 +614,8 @@ def write_report(budget: str, out: pathlib.Path, only: list[str], path: pathlib.
         rgb_envs, rgb_agents = EXPERIMENTS["fig6rgb"].envs[budget], EXPERIMENTS["fig6rgb"].agents
         baselines = [a for a in rgb_agents if a != "elsllm"]
         finals, symbolic = section("fig6rgb"), section("fig6")
-        rows, _ = _pairwise(finals, rgb_envs, "elsllm", baselines, **plateau_inputs("fig6rgb"))
-        rows_symbolic, _ = _pairwise(symbolic, rgb_envs, "elsllm", baselines, **plateau_inputs("fig6"))
+        rows, *_ = _pairwise(finals, rgb_envs, "elsllm", baselines, **plateau_inputs("fig6rgb"))
+        rows_symbolic, *_ = _pairwise(symbolic, rgb_envs, "elsllm", baselines, **plateau_inputs("fig6"))
         lines += [
             "### The RGB partial view (not a claim of the paper: its own observation, issue 14)",
             "",

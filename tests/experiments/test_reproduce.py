@@ -479,6 +479,21 @@ def test_a_level_cell_shows_a_p_below_001_to_three_decimals():
     assert report._cell(claims.Comparison("level", 0.006, 0.5, 0.01, (7, 7))) == "level within ±0.01 (+0.006, p 0.50)"
 
 
+def test_the_helm_claims_per_task_line_gives_each_verdict_as_its_table_cell_does(tmp_path):
+    """Not bare words: a *level* there says within what and a decided cell its difference and p."""
+    out = tmp_path / "out"
+    for agent, values in {"elsllm": [0.96, 0.95, 0.96, 0.97, 0.96], "helm": [0.96, 0.96, 0.95, 0.96, 0.96]}.items():
+        for seed, value in enumerate(values):
+            run = out / "fig6" / f"{agent}_DoorKey-5x5_s{seed}"
+            run.mkdir(parents=True)
+            (run / "summary.json").write_text(json.dumps({"env": "DoorKey-5x5", "agent": agent, "seed": seed,
+                                                          "final_return": value}))
+    text = report.write_report("cpu", out, ["fig6"]).read_text()
+    line = next(x for x in text.splitlines() if x.startswith("ELSLLM vs HELM per task: "))
+    cell = next(x for x in text.splitlines() if x.startswith("| DoorKey-5x5 |")).split(" | ")[-1].rstrip(" |")
+    assert cell.startswith("level within ±") and line == f"ELSLLM vs HELM per task: DoorKey-5x5 {cell}."
+
+
 def test_a_verdict_reads_only_runs_at_its_cells_planned_frames(tmp_path):
     """FourRooms' plan is 2,048,000 frames at the cpu budget: its 600k runs stay out of every
     verdict (named as shorter than the plan), and a cell never mixes the two budgets."""
