@@ -13,6 +13,7 @@ import logging
 import pathlib
 
 import numpy as np
+import torch
 
 from elsllm_rl.run.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint, write_json
 from elsllm_rl.run.episodes import EpisodeLog
@@ -168,7 +169,11 @@ class RunDir:
 
     def finish(self, cfg: dict, frames: int, episodes: EpisodeLog, extra: dict | None = None) -> dict:
         """Writes ``summary.json`` (the final-window figures, then ``extra``'s) and
-        ``curves.png``; returns the summary."""
+        ``curves.png``; returns the summary.
+
+        The summary also records ``torch_threads``, the torch thread count of the process that
+        finished the run: floating-point sums run in a different order at another count, so a
+        seed repeats its run exactly only at the same count (and torch build and CPU)."""
         summary = {
             "agent": cfg["agent"],
             "env": cfg["env"],
@@ -177,6 +182,7 @@ class RunDir:
             "final_window": cfg["final_window"],
             **episodes.final(frames, cfg["final_window"]),
             **(extra or {}),
+            "torch_threads": torch.get_num_threads(),
             "run_dir": str(self.path),
         }
         write_json(self.path / self.SUMMARY, summary)

@@ -14,3 +14,27 @@ def test_a_run_under_way_says_how_far_it_has_got(tmp_path):
     assert run.frames_done() == 4096
     (run.path / "metrics.csv").write_text("iteration,frames\n")  # a resumption's fresh file, no row yet
     assert run.frames_done() == 0
+
+
+def test_the_summary_records_the_torch_threads_the_run_finished_with(tmp_path):
+    import json
+
+    import torch
+
+    from elsllm_rl.run import EpisodeLog
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        run = RunDir(tmp_path / "ppo_Unlock_s0")
+        run.path.mkdir()
+        log = EpisodeLog()
+        log.add(2048, {"episode_return": torch.tensor([0.5]), "episode_length": torch.tensor([10.0]),
+                       "episode_success": torch.tensor([1.0])})
+        cfg = {"agent": "ppo", "env": "Unlock", "seed": 0, "final_window": 20480}
+        summary = run.finish(cfg, 2048, log)
+        assert summary["torch_threads"] == 1
+        assert json.loads((run.path / "summary.json").read_text())["torch_threads"] == 1
+        assert summary["final_return"] == 0.5
+    finally:
+        torch.set_num_threads(before)
