@@ -1,9 +1,13 @@
 """What a run cost: its training time from ``metrics.csv``, with pauses left out."""
 from __future__ import annotations
 
+import json
+import pathlib
+from collections import Counter
+
 import numpy as np
 
-__all__ = ["STALL_FACTOR", "cpu_time_line", "training_seconds"]
+__all__ = ["STALL_FACTOR", "cpu_time_line", "run_threads", "training_seconds"]
 
 #: an iteration's most seconds, in medians of its run's iterations (a pause counts as this)
 STALL_FACTOR = 5.0
@@ -52,15 +56,64 @@ def training_seconds(metrics: dict[str, np.ndarray], stall_factor: float = STALL
     return float(np.minimum(per_iteration, cap).sum())
 
 
-def cpu_time_line(what: str, seconds: dict[str, float]) -> str:
-    """One sentence: training hours per agent and in all (:func:`training_seconds` each).
+def run_threads(run_dir: str | pathlib.Path) -> int | None:
+    """The torch threads a finished run trained with: its ``summary.json``'s ``torch_threads``,
+    else its ``config.json``'s ``threads``; ``None`` where neither says (``threads: null``: as
+    many as its machine's cores, or ``OMP_NUM_THREADS``).
 
     Examples:
-        >>> cpu_time_line("CPU time", {"ppo": 3600.0}).endswith("ppo 1.0 h; total 1.0 CPU-hours.")
+        >>> import json, pathlib, tempfile
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (d / "config.json").write_text(json.dumps({"threads": None}))
+        >>> run_threads(d) is None
+        True
+        >>> _ = (d / "summary.json").write_text(json.dumps({"torch_threads": 2}))
+        >>> run_threads(d)
+        2
+    """
+    run_dir = pathlib.Path(run_dir)
+    for name, key in (("summary.json", "torch_threads"), ("config.json", "threads")):
+        path = run_dir / name
+        if path.is_file():
+            value = json.loads(path.read_text()).get(key)
+            if value is not None:
+                return int(value)
+    return None
+
+
+def _threads_clause(threads: Counter | None) -> str:
+    """How the runs were threaded: ``threads`` counts runs by their :func:`run_threads`."""
+    if not threads:
+        return "torch threads as each run's config set them"
+    parts = []
+    for k in sorted(threads, key=lambda t: (t is None, t or 0)):
+        n = threads[k]
+        runs = f"{n} run{'s' if n != 1 else ''}"
+        if k is None:
+            parts.append(f"{runs} at all of their machine's cores (`threads: null`)")
+        elif k == 1:
+            parts.append(f"{runs} at one torch thread")
+        else:
+            parts.append(f"{runs} at {k} torch threads")
+    return ", ".join(parts)
+
+
+def cpu_time_line(what: str, seconds: dict[str, float], threads: Counter | None = None) -> str:
+    """One sentence: training hours per agent and in all (:func:`training_seconds` each), and
+    how many runs trained at each torch thread count (``threads``, from :func:`run_threads`).
+
+    The hours are each run's own time, as the dry run's CPU-hours are: a run at two threads
+    held two cores for them.
+
+    Examples:
+        >>> line = cpu_time_line("CPU time", {"ppo": 3600.0}, Counter({1: 2, None: 1}))
+        >>> line.endswith("ppo 1.0 h; total 1.0 CPU-hours.")
+        True
+        >>> "2 runs at one torch thread" in line and "1 run at all of their machine's cores" in line
         True
     """
     k = f"{STALL_FACTOR:g}x"
-    return (f"{what} (their collection and update time, one torch thread each, two runs at a time on 2 cores; "
+    return (f"{what} (their collection and update time; {_threads_clause(threads)}; "
             f"an iteration over {k} its run's median, such as a pause, counts at {k}): "
             + ", ".join(f"{a} {s / 3600:.1f} h" for a, s in seconds.items())
             + f"; total {sum(seconds.values()) / 3600:.1f} CPU-hours.")

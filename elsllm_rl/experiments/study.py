@@ -12,7 +12,7 @@ import math
 import pathlib
 import shutil
 import statistics
-from collections import defaultdict
+from collections import Counter, defaultdict
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from elsllm_rl.analysis import (
     training_seconds,
 )
 from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
-from elsllm_rl.analysis.run_cost import cpu_time_line
+from elsllm_rl.analysis.run_cost import cpu_time_line, run_threads
 from elsllm_rl.experiments.claims import PRACTICAL_MARGIN, climb_bound, curves
 from elsllm_rl.experiments.jobs import Job, finished_in, set_aside, settled
 from elsllm_rl.run import plot_runs, read_metrics
@@ -103,6 +103,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
     finals: dict[tuple[str, str], list[dict]] = defaultdict(list)
     configs: dict[tuple[str, str], dict] = {}  # the first run's config of each (env, agent)
     seconds: dict[str, float] = defaultdict(float)  # training time per agent
+    threads: Counter = Counter()  # timed runs per torch thread count
     # the finished runs of ROOT join those committed in OUT by earlier reports (an earlier
     # session's runs, whose run directories may be gone): the tables cover the folder
     for summary_path in sorted(root.glob("*/summary.json")):
@@ -121,6 +122,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
         summary["late_rise"] = late_rise(metrics)
         if "time_collect" in metrics or "time_update" in metrics:  # older metrics.csv files lack them
             seconds[summary["agent"]] += training_seconds(metrics)
+            threads[run_threads(run_dir)] += 1
         finals[(summary["env"], summary["agent"])].append(summary)
         if (summary["env"], summary["agent"]) not in configs and (run_dir / "config.json").is_file():
             configs[(summary["env"], summary["agent"])] = json.loads((run_dir / "config.json").read_text())
@@ -209,7 +211,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
     frames = ", ".join(sorted({f"{min(r['frames'] for r in runs) // 1000}k" for runs in finals.values()}))
     plot_task_grid(grid_runs, out / "figure.png", title=f"{title or out.name}: {frames} frames per run",
                    frames_per_iteration=per_iteration, floors={e: mean for e, (mean, _) in floors.items()})
-    lines += [cpu_time_line("CPU time of these runs", seconds), "", "![all tasks](figure.png)", ""]
+    lines += [cpu_time_line("CPU time of these runs", seconds, threads), "", "![all tasks](figure.png)", ""]
     if "RandomMaze" in grid_runs:  # the paper's Figure 5: reward as exp(R), episode length, success rate
         plot_metric_panels(grid_runs["RandomMaze"], out / "figure5_RandomMaze.png",
                            title=f"RandomMaze: {frames} frames per run (reward drawn as exp(R), as the paper does)",

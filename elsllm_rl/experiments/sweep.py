@@ -9,7 +9,7 @@ import math
 import pathlib
 import shutil
 import statistics
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -17,7 +17,7 @@ import yaml
 
 from elsllm_rl.agents import get_agent
 from elsllm_rl.analysis import return_auc, training_seconds
-from elsllm_rl.analysis.run_cost import cpu_time_line
+from elsllm_rl.analysis.run_cost import cpu_time_line, run_threads
 from elsllm_rl.experiments.jobs import Job, finished_in, threads_per_job
 from elsllm_rl.experiments.specs import MINIGRID
 from elsllm_rl.run import RunDir, config_dir, read_metrics
@@ -240,6 +240,7 @@ def report_sweep(
     table: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     finals: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     seconds = defaultdict(float)
+    threads: Counter = Counter()  # timed runs per torch thread count
     missing = []
     rows_csv = []
     for agent, name, task, seed, run_dir, _ in sweep_runs(grid, agents, root):
@@ -257,6 +258,7 @@ def report_sweep(
         table[(agent, name)][task].append(auc)
         finals[(agent, name)][task].append(final)
         seconds[agent] += training_seconds(metrics)
+        threads[run_threads(run_dir)] += 1
         rows_csv.append(
             {
                 "agent": agent,
@@ -358,7 +360,7 @@ def report_sweep(
                 f"| {agent} | {d.best} | {d.incumbent or '—'} | {d.difference:+.3f} | {d.margin:.3f} | "
                 f"{d.seed_sd:.3f} | {d.configuration}: {verdict} |"
             )
-    lines += ["", cpu_time_line("CPU time of the finished runs", seconds)]
+    lines += ["", cpu_time_line("CPU time of the finished runs", seconds, threads)]
     if overlap:
         lines += ["", (f"The sweep's tasks ({', '.join(overlap)}) are also test tasks of Figure 6: every agent is "
                        "tuned on them alike, and its results there are not out-of-sample.")]

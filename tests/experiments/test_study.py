@@ -72,6 +72,7 @@ def test_report_writes_confidence_intervals_the_iqm_and_the_probability_of_impro
     assert "| ppo | 1.00 | [1.00, 1.00] |" in table  # every ELSLLM run beats every PPO run
     # 12 runs of 9 x 3 s and one paused iteration counted at 5 x 3 s: 504 s (3.1 h with the pauses)
     assert "CPU time of these runs" in table and "total 0.1 CPU-hours" in table
+    assert "12 runs at all of their machine's cores (`threads: null`)" in table  # no thread count recorded
     assert (out / "figure.png").is_file()
     summary = json.loads((root / "ppo_Unlock_s2" / "summary.json").read_text())  # a run at twice the budget
     (root / "ppo_Unlock_s2" / "summary.json").write_text(json.dumps({**summary, "frames": 40960}))
