@@ -1,13 +1,11 @@
 """What a run cost: its training time from ``metrics.csv``, with pauses left out."""
 from __future__ import annotations
 
-import json
-import pathlib
 from collections import Counter
 
 import numpy as np
 
-__all__ = ["STALL_FACTOR", "cpu_time_line", "run_threads", "training_seconds"]
+__all__ = ["STALL_FACTOR", "cpu_time_line", "training_seconds"]
 
 #: an iteration's most seconds, in medians of its run's iterations (a pause counts as this)
 STALL_FACTOR = 5.0
@@ -56,33 +54,9 @@ def training_seconds(metrics: dict[str, np.ndarray], stall_factor: float = STALL
     return float(np.minimum(per_iteration, cap).sum())
 
 
-def run_threads(run_dir: str | pathlib.Path) -> int | None:
-    """The torch threads a finished run trained with: its ``summary.json``'s ``torch_threads``,
-    else its ``config.json``'s ``threads``; ``None`` where neither says (``threads: null``: as
-    many as its machine's cores, or ``OMP_NUM_THREADS``).
-
-    Examples:
-        >>> import json, pathlib, tempfile
-        >>> d = pathlib.Path(tempfile.mkdtemp())
-        >>> _ = (d / "config.json").write_text(json.dumps({"threads": None}))
-        >>> run_threads(d) is None
-        True
-        >>> _ = (d / "summary.json").write_text(json.dumps({"torch_threads": 2}))
-        >>> run_threads(d)
-        2
-    """
-    run_dir = pathlib.Path(run_dir)
-    for name, key in (("summary.json", "torch_threads"), ("config.json", "threads")):
-        path = run_dir / name
-        if path.is_file():
-            value = json.loads(path.read_text()).get(key)
-            if value is not None:
-                return int(value)
-    return None
-
-
 def _threads_clause(threads: Counter | None) -> str:
-    """How the runs were threaded: ``threads`` counts runs by their :func:`run_threads`."""
+    """How the runs were threaded: ``threads`` counts runs by their
+    :meth:`~elsllm_rl.run.RunDir.torch_threads`."""
     if not threads:
         return "torch threads as each run's config set them"
     parts = []
@@ -100,7 +74,8 @@ def _threads_clause(threads: Counter | None) -> str:
 
 def cpu_time_line(what: str, seconds: dict[str, float], threads: Counter | None = None) -> str:
     """One sentence: training hours per agent and in all (:func:`training_seconds` each), and
-    how many runs trained at each torch thread count (``threads``, from :func:`run_threads`).
+    how many runs trained at each torch thread count (``threads``, from
+    :meth:`~elsllm_rl.run.RunDir.torch_threads`).
 
     The hours are each run's own time, as the dry run's CPU-hours are: a run at two threads
     held two cores for them.

@@ -26,10 +26,10 @@ from elsllm_rl.analysis import (
     training_seconds,
 )
 from elsllm_rl.analysis.figures import plot_metric_panels, plot_task_grid
-from elsllm_rl.analysis.run_cost import cpu_time_line, run_threads
+from elsllm_rl.analysis.run_cost import cpu_time_line
 from elsllm_rl.experiments.claims import PRACTICAL_MARGIN, climb_bound, curves
 from elsllm_rl.experiments.jobs import Job, finished_in, set_aside, settled
-from elsllm_rl.run import plot_runs, read_metrics
+from elsllm_rl.run import RunDir, plot_runs, read_metrics
 from elsllm_rl.run.run_dir import path_safe
 
 __all__ = ["grid_jobs", "report_study"]
@@ -122,7 +122,7 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
         summary["late_rise"] = late_rise(metrics)
         if "time_collect" in metrics or "time_update" in metrics:  # older metrics.csv files lack them
             seconds[summary["agent"]] += training_seconds(metrics)
-            threads[run_threads(run_dir)] += 1
+            threads[RunDir(run_dir).torch_threads()] += 1
         finals[(summary["env"], summary["agent"])].append(summary)
         if (summary["env"], summary["agent"]) not in configs and (run_dir / "config.json").is_file():
             configs[(summary["env"], summary["agent"])] = json.loads((run_dir / "config.json").read_text())

@@ -17,7 +17,7 @@ import yaml
 
 from elsllm_rl.agents import get_agent
 from elsllm_rl.analysis import return_auc, training_seconds
-from elsllm_rl.analysis.run_cost import cpu_time_line, run_threads
+from elsllm_rl.analysis.run_cost import cpu_time_line
 from elsllm_rl.experiments.jobs import Job, finished_in, threads_per_job
 from elsllm_rl.experiments.specs import MINIGRID
 from elsllm_rl.run import RunDir, config_dir, read_metrics
@@ -258,7 +258,7 @@ def report_sweep(
         table[(agent, name)][task].append(auc)
         finals[(agent, name)][task].append(final)
         seconds[agent] += training_seconds(metrics)
-        threads[run_threads(run_dir)] += 1
+        threads[RunDir(run_dir).torch_threads()] += 1
         rows_csv.append(
             {
                 "agent": agent,

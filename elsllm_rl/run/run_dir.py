@@ -106,6 +106,26 @@ class RunDir:
         path = self.path / self.SUMMARY
         return json.loads(path.read_text()) if path.is_file() else None
 
+    def torch_threads(self) -> int | None:
+        """The torch threads the run trained with: its summary's ``torch_threads`` (written by
+        :meth:`finish`), else its config's ``threads``; ``None`` where neither says
+        (``threads: null``: its machine's cores, or ``OMP_NUM_THREADS``).
+
+        Examples:
+            >>> import json, tempfile
+            >>> run = RunDir(tempfile.mkdtemp())
+            >>> _ = (run.path / "config.json").write_text(json.dumps({"threads": None}))
+            >>> run.torch_threads() is None
+            True
+            >>> _ = (run.path / "summary.json").write_text(json.dumps({"torch_threads": 2}))
+            >>> run.torch_threads()
+            2
+        """
+        recorded = (self.summary() or {}).get("torch_threads")
+        if recorded is None and (self.path / self.CONFIG).is_file():
+            recorded = self.read_config().get("threads")
+        return None if recorded is None else int(recorded)
+
     def is_finished(self, frames: int) -> bool:
         """Whether the run has a summary covering at least ``frames`` frames."""
         summary = self.summary()

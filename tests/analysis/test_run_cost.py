@@ -22,21 +22,12 @@ def test_bad_arguments_name_the_problem():
     assert training_seconds({"time_update": np.array([])}) == 0.0
 
 
-def test_a_runs_threads_come_from_its_summary_then_its_config_and_the_cost_line_counts_them(tmp_path):
-    import json
+
+def test_the_cost_line_counts_runs_by_their_torch_threads():
     from collections import Counter
 
-    from elsllm_rl.analysis.run_cost import cpu_time_line, run_threads
+    from elsllm_rl.analysis.run_cost import cpu_time_line
 
-    run = tmp_path / "ppo_Unlock_s0"
-    run.mkdir()
-    assert run_threads(run) is None  # nothing written yet
-    (run / "config.json").write_text(json.dumps({"threads": None}))
-    assert run_threads(run) is None  # threads: null, all the machine's cores
-    (run / "config.json").write_text(json.dumps({"threads": 1}))
-    assert run_threads(run) == 1
-    (run / "summary.json").write_text(json.dumps({"torch_threads": 2}))
-    assert run_threads(run) == 2  # what the finishing process used wins over the request
     line = cpu_time_line("CPU time", {"ppo": 7200.0}, Counter({None: 3, 2: 1, 1: 1}))
     assert "1 run at one torch thread, 1 run at 2 torch threads, 3 runs at all of their machine's cores" in line
     assert line.endswith("ppo 2.0 h; total 2.0 CPU-hours.")

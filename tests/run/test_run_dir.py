@@ -38,3 +38,17 @@ def test_the_summary_records_the_torch_threads_the_run_finished_with(tmp_path):
         assert summary["final_return"] == 0.5
     finally:
         torch.set_num_threads(before)
+
+
+def test_a_runs_threads_come_from_its_summary_then_its_config(tmp_path):
+    import json
+
+    run = RunDir(tmp_path / "ppo_Unlock_s0")
+    run.path.mkdir()
+    assert run.torch_threads() is None  # nothing written yet
+    (run.path / "config.json").write_text(json.dumps({"threads": None}))
+    assert run.torch_threads() is None  # threads: null, all the machine's cores
+    (run.path / "config.json").write_text(json.dumps({"threads": 1}))
+    assert run.torch_threads() == 1
+    (run.path / "summary.json").write_text(json.dumps({"torch_threads": 2}))
+    assert run.torch_threads() == 2  # what the finishing process used wins over the request
