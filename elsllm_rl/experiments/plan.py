@@ -64,11 +64,15 @@ def obs_mode_of(overrides: list[str]) -> str | None:
 
 def measured_fps(results: str | pathlib.Path = RESULTS) -> dict[tuple[str, str], float]:
     """Median training frames/s of each (agent, env family) over the runs committed under
-    ``results`` (this machine, one torch thread beside a second run): the dry run's clock.
-    Where an agent has runs at the settings the grids give it (``tuned`` for a swept agent),
-    only those count: PPO's rollout and epochs set its cost, the ablations' most of all."""
+    ``results``: the dry run's clock, for a run at one torch thread beside a second run
+    (``--jobs 2`` on this machine's 2 cores, what the plan's hours divide by). Where an agent
+    has runs at the settings the grids give it (``tuned`` for a swept agent), only those count:
+    PPO's rollout and epochs set its cost, the ablations' most of all. Among those, only the
+    runs recorded at one torch thread count where there are any
+    (:meth:`~elsllm_rl.run.RunDir.torch_threads`): a run alone at two threads makes about 1.4x
+    the frames/s of one of two runs side by side."""
     tuned = tuned_agents()
-    fps: dict[tuple[str, str], dict[bool, list[float]]] = {}
+    fps: dict[tuple[str, str], dict[tuple[bool, bool], list[float]]] = {}
     for path in pathlib.Path(results).rglob("metrics.csv"):
         config = path.parent / "config.json"
         if not config.is_file():
@@ -80,9 +84,11 @@ def measured_fps(results: str | pathlib.Path = RESULTS) -> dict[tuple[str, str],
             agent = cfg.get("agent")
             key = (agent, family(str(cfg.get("env")), (cfg.get("env_options") or {}).get("obs_mode")))
             as_grid = cfg.get("settings", "per_task") == grid_settings(agent, tuned)
-            fps.setdefault(key, {}).setdefault(as_grid, []).append(
+            one_thread = RunDir(path.parent).torch_threads() == 1
+            fps.setdefault(key, {}).setdefault((as_grid, one_thread), []).append(
                 statistics.median(float(r["fps"]) for r in rows[2:]))
-    return {k: statistics.median(v.get(True) or v[False]) for k, v in fps.items()}
+    # the best-matching group: at the grid's settings first, then at one thread
+    return {k: statistics.median(v[max(v)]) for k, v in fps.items()}
 
 
 class RunClock:

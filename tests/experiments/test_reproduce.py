@@ -152,10 +152,10 @@ def test_the_dry_run_clocks_randommaze_by_its_own_runs_once_committed(capsys, mo
 def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path, monkeypatch):
     monkeypatch.setattr(plan, "tuned_agents", lambda: {"ppo", "elsllm_train_input"})
 
-    def commit(name, agent, settings, fps):
+    def commit(name, agent, settings, fps, threads=1):
         run = tmp_path / "docs" / "results" / name
         run.mkdir(parents=True)
-        cfg = {"agent": agent, "env": "Unlock", "env_options": {"obs_mode": "symbolic"}}
+        cfg = {"agent": agent, "env": "Unlock", "env_options": {"obs_mode": "symbolic"}, "threads": threads}
         (run / "config.json").write_text(json.dumps(cfg if settings is None else {**cfg, "settings": settings}))
         (run / "metrics.csv").write_text("iteration,fps\n" + "".join(f"{i},{fps}\n" for i in range(6)))
 
@@ -169,6 +169,12 @@ def test_the_dry_run_clocks_an_agent_by_its_runs_at_the_grids_settings(tmp_path,
     fps = plan.measured_fps(tmp_path / "docs" / "results")
     assert fps[("elsllm_train_input", "grid")] == 120.0  # only the run at the settings the grid gives it
     assert fps[("ppo", "grid")] == 900.0 and fps[("dtqn", "grid")] == 70.0  # otherwise every run counts
+    commit("alone", "elsllm_train_input", "tuned", 170.0, threads=2)  # alone at two threads: faster per run
+    commit("ppo_alone", "ppo", "helm", 1300.0, threads=None)
+    fps = plan.measured_fps(tmp_path / "docs" / "results")
+    assert fps[("elsllm_train_input", "grid")] == 120.0 and fps[("ppo", "grid")] == 900.0  # one thread's runs
+    commit("ppo_tuned_alone", "ppo", "tuned", 1200.0, threads=2)
+    assert plan.measured_fps(tmp_path / "docs" / "results")[("ppo", "grid")] == 1200.0  # the grid's settings first
 
 
 def test_runs_go_task_by_task_through_one_pool_and_skip_committed_ones(tmp_path):
