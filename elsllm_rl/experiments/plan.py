@@ -205,10 +205,10 @@ def plan_table(budget: str, only: list[str], jobs: int, root: pathlib.Path | Non
     hours = total_s / 3600
     rates = ", ".join(f"{a} {v:.0f}" for (a, fam), v in sorted(clock.measured.items()) if fam == "grid")
     lines.append(
-        f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s on this "
-        f"machine (symbolic grids: {rates}; RandomMaze: those times the other agents' median "
-        f"RandomMaze/symbolic ratio where none of its runs is committed; MiniGrid's "
-        f"RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
+        f"total: {len(plan(budget, only))} runs, {hours:.1f} CPU-hours at the committed runs' frames/s (on the "
+        f"machines they ran on: a slower machine takes longer; symbolic grids: {rates}; RandomMaze: "
+        f"those times the other agents' median RandomMaze/symbolic ratio where none of its runs is committed; "
+        f"MiniGrid's RGB view: those times the benchmark's rgb/symbolic ratio where no RGB run is committed; Procgen: "
         f"{PROCGEN_FALLBACK_FPS:.0f} where no Procgen run is committed); about {hours / jobs:.1f} hours with "
         f"--jobs {jobs}"
     )
