@@ -22,7 +22,6 @@ def test_bad_arguments_name_the_problem():
     assert training_seconds({"time_update": np.array([])}) == 0.0
 
 
-
 def test_the_cost_line_counts_runs_by_their_torch_threads():
     from collections import Counter
 
