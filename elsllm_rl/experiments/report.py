@@ -79,8 +79,8 @@ def stale_runs(results: pathlib.Path, name: str, budget: str) -> dict[str, dict]
 
 def short_runs(results: pathlib.Path, name: str, budget: str) -> dict[str, tuple[int, int]]:
     """The runs under ``results`` (experiment ``name``) that ended short of the frames the plan
-    gives their cell today (a task whose budget was since extended, as FourRooms' 600k runs
-    under its 2,048,000): their directory name -> ``(frames run, frames planned)``. A cell's
+    gives their cell today (a task whose budget was since extended, as FourRooms' 600k and
+    2,048,000 runs under its 4,096,000): their directory name -> ``(frames run, frames planned)``. A cell's
     verdict reads only runs at its plan's frames, never a mix of budgets; the shorter runs stay
     in the study's tables, described, and out of every verdict.
 

@@ -69,7 +69,7 @@ def test_plan_covers_every_experiment_and_the_dry_run_states_hours():
     frames = {(exp, env, agent): f for exp, env, agent, _, f in runs}
     # the tasks whose curves rose at 300k / 600k doubled (issue 46, item 4), DoorKey-5x5 kept
     assert frames[("fig6", "Unlock", "elsllm")] == 1_200_000 and frames[("fig6", "DoorKey-5x5", "ppo")] == 300_000
-    assert frames[("fig6", "KeyCorridorS3R1", "helm")] == 600_000 and frames[("fig6", "FourRooms", "ppo")] == 2_048_000
+    assert frames[("fig6", "KeyCorridorS3R1", "helm")] == 600_000 and frames[("fig6", "FourRooms", "ppo")] == 4_096_000
     assert frames[("fig6", "Unlock", "dtqn")] == 600_000  # half at the cpu budget
     assert {f for (exp, *_), f in frames.items() if exp == "fig7"} == {50_000}
     paper = {(exp, env, agent): f for exp, env, agent, _, f in plan.plan("paper", ["fig6", "fig7"])}
@@ -501,7 +501,7 @@ def test_the_helm_claims_per_task_line_gives_each_verdict_as_its_table_cell_does
 
 
 def test_a_verdict_reads_only_runs_at_its_cells_planned_frames(tmp_path):
-    """FourRooms' plan is 2,048,000 frames at the cpu budget: its 600k runs stay out of every
+    """FourRooms' plan is 4,096,000 frames at the cpu budget: its shorter runs stay out of every
     verdict (named as shorter than the plan), and a cell never mixes the two budgets."""
     out = tmp_path / "out"
     planned = specs.EXPERIMENTS["fig6"].frames_for("FourRooms", "cpu", "elsllm")
