@@ -86,7 +86,7 @@ def main(argv: list[str]) -> int:
             jobs = experiment_jobs(args.budget, only, root, out, args.jobs, args.overrides, selection)
         if selection and args.hours is None:
             print(f"the selection ({selection}) starts {len(jobs)} run(s):", flush=True)
-            print("\n".join(f"  start {job.run.path}" for job in jobs), flush=True)
+            print("\n".join(f"  {job.describe()}" for job in jobs), flush=True)
         if args.hours is not None:
             _, fits = jobs_within(jobs, args.jobs, args.hours)
             print("\n".join(fits), flush=True)

@@ -56,6 +56,22 @@ class Job:
         where = f"resume={self.run.path}" if self.run.has_checkpoint() else f"run_dir={self.run.path}"
         return [*self.overrides, where, "progress=false"]
 
+    def describe(self, note: str = "") -> str:
+        """What starting it does, for a plan's listing: ``start <dir>``, or ``resume <dir> (from
+        about N frames)`` where its directory holds a checkpoint (a run cut off, or one finished
+        at fewer frames than the plan now gives its cell); ``note`` joins the parentheses.
+
+        Examples:
+            >>> import tempfile
+            >>> job = Job.of_grid(tempfile.mkdtemp(), "ppo", "Unlock", 0, 1000)
+            >>> job.describe().startswith("start ") and job.describe().endswith("ppo_Unlock_s0")
+            True
+        """
+        notes = [f"from about {self.run.frames_done():,} frames"] if self.run.has_checkpoint() else []
+        notes += [note] if note else []
+        what = "resume" if self.run.has_checkpoint() else "start"
+        return f"{what} {self.run.path}" + (f" ({'; '.join(notes)})" if notes else "")
+
     def command(self) -> list[str]:
         """The process that trains it."""
         return [sys.executable, "-m", "elsllm_rl.training", *self.arguments()]

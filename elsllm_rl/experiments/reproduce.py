@@ -111,7 +111,7 @@ def jobs_within(jobs: list[Job], parallel: int, hours: float,
     fit = fit_in_hours(jobs, seconds, parallel, hours)
     lines = [f"within {hours:g} hours at --jobs {parallel} (the committed runs' frames/s; a slower machine "
              f"needs a margin): {len(fit.kept)} of {len(jobs)} runs start, {len(fit.left)} wait for a later call"]
-    lines += [f"  start {job.run.path} (ends at about {end:.1f} h)" for job, end in zip(fit.kept, fit.ends)]
+    lines += [f"  {job.describe(f'ends at about {end:.1f} h')}" for job, end in zip(fit.kept, fit.ends)]
     waiting: dict[tuple[str, float], list[str]] = {}  # a cell's waiting seeds on one line
     for job in fit.left:
         cfg = configs[job.run.path]

@@ -33,3 +33,15 @@ def test_one_job_at_a_time_stops_at_the_first_failure_and_a_checkpoint_resumes(t
     run.path.mkdir()
     (run.path / "checkpoint.pt").write_bytes(b"")
     assert Job(run, ("agent=ppo",)).arguments() == ["agent=ppo", f"resume={run.path}", "progress=false"]
+
+
+def test_a_listing_says_whether_a_job_starts_afresh_or_resumes_and_from_where(tmp_path):
+    job = Job.of_grid(tmp_path, "ppo", "FourRooms", 4, 4_096_000)
+    assert job.describe() == f"start {job.run.path}"
+    assert job.describe("ends at about 0.5 h") == f"start {job.run.path} (ends at about 0.5 h)"
+    job.run.path.mkdir()
+    (job.run.path / "checkpoint.pt").write_bytes(b"")
+    (job.run.path / "metrics.csv").write_text("iteration,frames\n1,2048\n1000,2048000\n")
+    assert job.describe() == f"resume {job.run.path} (from about 2,048,000 frames)"
+    assert job.describe("ends at about 0.5 h") == (f"resume {job.run.path} (from about 2,048,000 frames; "
+                                                   "ends at about 0.5 h)")

@@ -547,7 +547,7 @@ def test_jobs_within_starts_what_ends_in_time_by_the_committed_clock_and_names_w
     (under_way / "checkpoint.pt").write_bytes(b"")
     (under_way / "metrics.csv").write_text("iteration,frames\n1,900000\n2,1350000\n")
     kept, lines = reproduce.jobs_within(jobs, 2, 1.7)
-    assert len(kept) == 5 and f"start {under_way} (ends at about 1.6 h)" in lines[5]
+    assert len(kept) == 5 and f"resume {under_way} (from about 1,350,000 frames; ends at about 1.6 h)" in lines[5]
     # the RGB view is clocked slower than the symbolic one (the benchmark's ratio): an hour's run no longer fits
     rgb = Job.of_grid(tmp_path, "ppo", "Unlock", 0, 3_000_000, ["env_options={obs_mode: rgb}"])
     assert reproduce.jobs_within([rgb], 1, 1.0)[0] == []
