@@ -111,8 +111,9 @@ _RGB_TASKS = ["DoorKey-5x5", "Unlock", "RedBlueDoors-6x6"]
 #: the paper's budget until they plateau: FourRooms (no agent above 40% success at 600k frames)
 #: to the paper's 4.1M (half of it until 2026-12-25, when PPO's six seeds still rose at 2,048,000,
 #: mean late rise +0.037 against twice its standard error 0.027); and, doubled, the five where
-#: a cell a verdict needs kept a seed that found the task late (a rise above 0.2, which no number of added seeds undoes) or crept up on
-#: every seed at 300k / 600k (docs/results/README.md, "More seeds at today's frames")
+#: a cell a verdict needs kept a seed that found the task late (a rise above 0.2, which no
+#: number of added seeds undoes) or crept up on every seed at 300k / 600k
+#: (docs/results/README.md, "More seeds at today's frames")
 EXTENDED = {"FourRooms": 2000 * EPOCH, **{env: 600_000 for env in ("DoorKey-6x6", "Dynamic-Obstacles-Random-6x6",
                                                                      "KeyCorridorS3R1")},
             **{env: 1_200_000 for env in ("RedBlueDoors-6x6", "Unlock")}}
