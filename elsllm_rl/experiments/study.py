@@ -105,8 +105,14 @@ def report_study(root: str | pathlib.Path, out: str | pathlib.Path, threshold: f
     seconds: dict[str, float] = defaultdict(float)  # training time per agent
     threads: Counter = Counter()  # timed runs per torch thread count
     # the finished runs of ROOT join those committed in OUT by earlier reports (an earlier
-    # session's runs, whose run directories may be gone): the tables cover the folder
+    # session's runs, whose run directories may be gone): the tables cover the folder. A run
+    # resumed to more frames and still under way is not copied: its new metrics and config
+    # would sit beside its earlier finish's summary (OUT keeps that finish until the new one)
     for summary_path in sorted(root.glob("*/summary.json")):
+        if not RunDir(summary_path.parent).finished_as_configured():
+            logger.info("%s is under way (resumed to more frames): its committed copy stays as it was",
+                        summary_path.parent)
+            continue
         dest = out / summary_path.parent.name
         dest.mkdir(exist_ok=True)
         for name in ("metrics.csv", "summary.json", "config.json"):

@@ -131,6 +131,27 @@ class RunDir:
         summary = self.summary()
         return summary is not None and summary.get("frames", 0) >= frames
 
+    def finished_as_configured(self) -> bool:
+        """Whether its summary covers the frames its ``config.json`` asks for: ``False`` before
+        a first finish, and while a run resumed to more frames is under way (its summary is
+        still the earlier finish's, its metrics and config the new run's). A run without a
+        config, or a summary without frames (older files), counts by its summary alone.
+
+        Examples:
+            >>> import json, tempfile
+            >>> run = RunDir(tempfile.mkdtemp())
+            >>> _ = (run.path / "summary.json").write_text(json.dumps({"frames": 2048}))
+            >>> _ = (run.path / "config.json").write_text(json.dumps({"total_frames": 4096}))
+            >>> run.finished_as_configured()
+            False
+        """
+        summary = self.summary()
+        if summary is None:
+            return False
+        if "frames" not in summary or not (self.path / self.CONFIG).is_file():
+            return True
+        return self.is_finished(int(self.read_config().get("total_frames") or 0))
+
     def frames_done(self) -> int:
         """About how many frames a resumption of this run starts from: the frames of the last
         iteration in its ``metrics.csv`` where it holds a checkpoint (the checkpoint is at most

@@ -163,6 +163,30 @@ def test_report_keeps_the_committed_runs_of_earlier_sessions_and_study_skips_the
     assert todo[0].command()[-3:] == ["lr=7e-4", f"run_dir={tmp_path / 'new' / 'elsllm_Unlock_s2'}", "progress=false"]
 
 
+def test_a_run_resumed_to_more_frames_keeps_its_committed_finish_until_it_finishes_again(tmp_path):
+    root, out = tmp_path / "runs", tmp_path / "out"
+    _fake_run(root, "ppo", "FourRooms", 4, 0.5)
+    run = root / "ppo_FourRooms_s4"
+    (run / "config.json").write_text(json.dumps({"num_envs": 16, "rollout_len": 128, "env_options": {},
+                                                 "total_frames": 20480}))
+    report_study(root, out)
+    committed = {name: (out / run.name / name).read_text() for name in ("metrics.csv", "config.json")}
+    # resumed to twice the frames and under way: its config and metrics are the new run's, its summary the old
+    (run / "config.json").write_text(json.dumps({"num_envs": 16, "rollout_len": 128, "env_options": {},
+                                                 "total_frames": 40960}))
+    with (run / "metrics.csv").open("a") as f:
+        f.write("11,22528,0.9,20,0.9,4,1,2\n")
+    table = report_study(root, out).read_text()
+    assert {name: (out / run.name / name).read_text() for name in committed} == committed
+    assert "| FourRooms | ppo | 1 | 20480 | 0.500 |" in table
+    # finished again: the new finish replaces the committed one
+    summary = json.loads((run / "summary.json").read_text())
+    (run / "summary.json").write_text(json.dumps({**summary, "frames": 40960, "final_return": 0.9}))
+    table = report_study(root, out).read_text()
+    assert json.loads((out / run.name / "config.json").read_text())["total_frames"] == 40960
+    assert "| FourRooms | ppo | 1 | 40960 | 0.900 |" in table
+
+
 def test_a_run_trained_with_other_settings_is_stale_and_runs_again_kept_aside(tmp_path):
     from elsllm_rl.run import load_config
 
