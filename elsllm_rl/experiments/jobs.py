@@ -67,10 +67,9 @@ class Job:
             >>> job.describe().startswith("start ") and job.describe().endswith("ppo_Unlock_s0")
             True
         """
-        notes = [f"from about {self.run.frames_done():,} frames"] if self.run.has_checkpoint() else []
-        notes += [note] if note else []
-        what = "resume" if self.run.has_checkpoint() else "start"
-        return f"{what} {self.run.path}" + (f" ({'; '.join(notes)})" if notes else "")
+        resume = self.run.has_checkpoint()
+        notes = [f"from about {self.run.frames_done():,} frames"] * resume + [note] * bool(note)
+        return f"{'resume' if resume else 'start'} {self.run.path}" + (f" ({'; '.join(notes)})" if notes else "")
 
     def command(self) -> list[str]:
         """The process that trains it."""

@@ -150,7 +150,7 @@ class RunDir:
             return False
         if "frames" not in summary or not (self.path / self.CONFIG).is_file():
             return True
-        return self.is_finished(int(self.read_config().get("total_frames") or 0))
+        return summary["frames"] >= int(self.read_config().get("total_frames") or 0)
 
     def frames_done(self) -> int:
         """About how many frames a resumption of this run starts from: the frames of the last
